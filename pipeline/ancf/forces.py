@@ -1,0 +1,324 @@
+"""Batched force kernels of the planar ANCF beam: mass, gravity, GCM elasticity, Navier-Stokes damping.
+
+Pure functions on arrays: no I/O, no logging, no globals. Index letters in einsum strings:
+``e`` element, ``q`` quadrature point, ``k``/``m`` vector coordinate (s1..s6), ``i``/``j`` spatial
+axis, ``I``/``J``/``K``/``L`` material axis, ``v``/``w`` Voigt component, ``a``/``b`` element dof.
+A leading ``...`` is any batch of configurations (for example every time sample of a trajectory).
+
+Notation (ancf-reference.md sections 1-3):
+F = J_e J_o^-1 = sum_k e_k g_k^T, E = (F^T F - I)/2, S = D [E11, E22, 2E12] (2nd Piola-Kirchhoff),
+Q_k = -int (F S) g_k dV_o (Shabana's sign: forces are on the right-hand side of M q'' = Q).
+Viscous: sigma_v = 2 mu d + lambda_v tr(d) I, S_v = J F^-1 sigma_v F^-T.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .material import Material
+from .mesh import Mesh, assemble_matrix, assemble_vector
+from .shapes import gauss_legendre, shape_functions, shape_gradients
+
+#: Full rule (x1 x x2): exact for the straight element's elastic force (degree 8 x 4).
+FULL_RULE = (5, 3)
+STANDARD_GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class Quadrature:
+    """Quadrature points of every element with reference-geometry data.
+
+    s: (n_q, 6) shape functions; grad: (n_el, n_q, 6, 2) reference gradients g_k = (dS/dx J_o^-1)_k;
+    dV: (n_el, n_q) reference volume w * det(J_o) * weight; x1, x2: (n_q,) local material points.
+    """
+
+    x1: NDArray
+    x2: NDArray
+    s: NDArray
+    grad: NDArray
+    dV: NDArray
+
+
+def build_quadrature(mesh: Mesh, n_x1: int, n_x2: int) -> Quadrature:
+    """Tensor Gauss rule of n_x1 x n_x2 points per element, with J_o from the reference e_o."""
+    l, H = mesh.element_length_m, mesh.height_m
+    p1, w1 = gauss_legendre(n_x1, 0.0, l)
+    p2, w2 = gauss_legendre(n_x2, -0.5 * H, 0.5 * H)
+    x1 = np.repeat(p1, n_x2)
+    x2 = np.tile(p2, n_x1)
+    weight = np.repeat(w1, n_x2) * np.tile(w2, n_x1)
+    s = shape_functions(x1, x2, l)  # (q, 6)
+    ds = shape_gradients(x1, x2, l)  # (q, 6, 2)
+    e_ref = mesh.gather(mesh.reference).reshape(mesh.n_elements, 6, 2)
+    J_o = np.einsum("eki,qkI->eqiI", e_ref, ds)  # (e, q, 2, 2)
+    det_o = np.linalg.det(J_o)
+    if np.any(det_o <= 0.0):
+        raise ValueError("the reference geometry e_o is inverted or degenerate (det J_o <= 0)")
+    grad = np.einsum("qkI,eqIJ->eqkJ", ds, np.linalg.inv(J_o))
+    dV = mesh.width_m * weight[None, :] * det_o
+    return Quadrature(x1, x2, s, grad, dV)
+
+
+@dataclass(frozen=True)
+class BeamModel:
+    """Everything the kernels need about one body, precomputed once.
+
+    elastic_parts: ((D, quadrature), ...) integrated and summed; one part for plain GCM, two for the
+    Poisson split (D0 with the full rule, D - D0 with one point through the height).
+    mass_matrix: (n_dof, n_dof) constant (ANCF); gravity_force: (n_dof,) constant.
+    """
+
+    mesh: Mesh
+    material: Material
+    gravity_m_s2: NDArray
+    full: Quadrature = field(repr=False)
+    elastic_parts: tuple = field(repr=False)
+    mass_matrix: NDArray = field(repr=False)
+    gravity_force: NDArray = field(repr=False)
+
+    @property
+    def n_dof(self) -> int:
+        return self.mesh.n_dof
+
+
+def build_model(mesh: Mesh, material: Material, gravity_m_s2: ArrayLike = (0.0, -STANDARD_GRAVITY)) -> BeamModel:
+    """Precompute quadrature, the mass matrix and the gravity force of a mesh (paper Sect. 6.1, 9)."""
+    full = build_quadrature(mesh, *FULL_RULE)
+    if material.poisson_split:
+        D0, Dv = material.split_elasticity_matrices()
+        parts = ((D0, full), (Dv, build_quadrature(mesh, FULL_RULE[0], 1)))
+    else:
+        parts = ((material.elasticity_matrix(), full),)
+    g = np.asarray(gravity_m_s2, dtype=float).reshape(2)
+    rho = material.density_kg_m3
+    m_el = rho * np.einsum("eq,qk,qm->ekm", full.dV, full.s, full.s)  # (e, 6, 6)
+    M_el = np.einsum("ekm,ij->ekimj", m_el, np.eye(2)).reshape(mesh.n_elements, 12, 12)
+    g_el = rho * np.einsum("eq,qk,i->eki", full.dV, full.s, g).reshape(mesh.n_elements, 12)
+    return BeamModel(
+        mesh=mesh,
+        material=material,
+        gravity_m_s2=g,
+        full=full,
+        elastic_parts=parts,
+        mass_matrix=assemble_matrix(mesh, M_el, sparse=False),
+        gravity_force=assemble_vector(mesh, g_el),
+    )
+
+
+# --- kinematics ---------------------------------------------------------------------------------
+def _vectors(mesh: Mesh, q: NDArray) -> NDArray:
+    """(..., n_dof) -> (..., n_el, 6, 2) element vector coordinates e_k."""
+    q = np.asarray(q)
+    return mesh.gather(q).reshape(q.shape[:-1] + (mesh.n_elements, 6, 2))
+
+
+def deformation_gradient(e_vec: NDArray, quad: Quadrature) -> NDArray:
+    """F = sum_k e_k g_k^T at every quadrature point: (..., e, 6, 2) -> (..., e, q, 2, 2)."""
+    return np.einsum("...eki,eqkJ->...eqiJ", e_vec, quad.grad)
+
+
+def _voigt(T: NDArray) -> NDArray:
+    return np.stack([T[..., 0, 0], T[..., 1, 1], T[..., 0, 1] + T[..., 1, 0]], axis=-1)
+
+
+def _from_voigt(v: NDArray) -> NDArray:
+    """Stress Voigt [S11, S22, S12] -> symmetric 2x2."""
+    return np.stack([np.stack([v[..., 0], v[..., 2]], -1), np.stack([v[..., 2], v[..., 1]], -1)], -2)
+
+
+def _green_strain(F: NDArray) -> NDArray:
+    C = np.einsum("...iI,...iJ->...IJ", F, F)
+    return 0.5 * (C - np.eye(2))
+
+
+def _inv2(A: NDArray) -> tuple[NDArray, NDArray]:
+    """Inverse and determinant of 2x2 matrices, written out so that complex steps pass through."""
+    det = A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] * A[..., 1, 0]
+    inv = np.stack(
+        [np.stack([A[..., 1, 1], -A[..., 0, 1]], -1), np.stack([-A[..., 1, 0], A[..., 0, 0]], -1)], -2
+    ) / det[..., None, None]
+    return inv, det
+
+
+def _strain_jacobian(F: NDArray, grad: NDArray) -> NDArray:
+    """B = d[E11, E22, 2E12]/de: (..., e, q, 2, 2), (e, q, 6, 2) -> (..., e, q, 3, 12)."""
+    b11 = np.einsum("...i,...k->...ki", F[..., :, 0], grad[..., :, 0])
+    b22 = np.einsum("...i,...k->...ki", F[..., :, 1], grad[..., :, 1])
+    b12 = np.einsum("...i,...k->...ki", F[..., :, 0], grad[..., :, 1]) + np.einsum(
+        "...i,...k->...ki", F[..., :, 1], grad[..., :, 0]
+    )
+    B = np.stack([b11, b22, b12], axis=-3)  # (..., e, q, 3, 6, 2)
+    return B.reshape(B.shape[:-2] + (12,))
+
+
+def _nodal_force(P: NDArray, quad: Quadrature) -> NDArray:
+    """-int P g_k dV: (..., e, q, 2, 2) -> (..., e, 12)."""
+    Q = -np.einsum("eq,...eqiJ,eqkJ->...eki", quad.dV, P, quad.grad)
+    return Q.reshape(Q.shape[:-2] + (12,))
+
+
+# --- elastic forces (GCM, St. Venant-Kirchhoff) -------------------------------------------------
+def element_elastic_forces(model: BeamModel, e_vec: NDArray) -> NDArray:
+    """Element elastic forces Q_k: (..., e, 6, 2) -> (..., e, 12)."""
+    out = 0.0
+    for D, quad in model.elastic_parts:
+        F = deformation_gradient(e_vec, quad)
+        S = _from_voigt(np.einsum("vw,...w->...v", D, _voigt(_green_strain(F))))
+        out = out + _nodal_force(F @ S, quad)
+    return out
+
+
+def elastic_forces(model: BeamModel, q: NDArray) -> NDArray:
+    """Generalized elastic forces Q_k(q): (..., n_dof) -> (..., n_dof)."""
+    return assemble_vector(model.mesh, element_elastic_forces(model, _vectors(model.mesh, q)))
+
+
+def strain_energy(model: BeamModel, q: NDArray) -> NDArray:
+    """U = int 1/2 eps.D eps dV_o: (..., n_dof) -> (...) J."""
+    e_vec = _vectors(model.mesh, q)
+    U = 0.0
+    for D, quad in model.elastic_parts:
+        eps = _voigt(_green_strain(deformation_gradient(e_vec, quad)))
+        U = U + 0.5 * np.einsum("eq,...eqv,vw,...eqw->...", quad.dV, eps, D, eps)
+    return U
+
+
+def element_elastic_tangent(model: BeamModel, e_vec: NDArray) -> NDArray:
+    """Element tangent stiffness K = -dQ_k/de: (..., e, 6, 2) -> (..., e, 12, 12)."""
+    out = 0.0
+    for D, quad in model.elastic_parts:
+        F = deformation_gradient(e_vec, quad)
+        B = _strain_jacobian(F, quad.grad)
+        S = _from_voigt(np.einsum("vw,...w->...v", D, _voigt(_green_strain(F))))
+        K_mat = np.einsum("eq,...eqva,vw,...eqwb->...eab", quad.dV, B, D, B)
+        K_geo = np.einsum("eq,eqkI,...eqIJ,eqmJ->...ekm", quad.dV, quad.grad, S, quad.grad)
+        K_geo = np.einsum("...km,ij->...kimj", K_geo, np.eye(2)).reshape(K_mat.shape)
+        out = out + K_mat + K_geo
+    return out
+
+
+def elastic_tangent(model: BeamModel, q: NDArray, sparse: bool | None = None):
+    """Global tangent stiffness K(q) = -dQ_k/dq, (n_dof, n_dof) dense or CSR."""
+    return assemble_matrix(model.mesh, element_elastic_tangent(model, _vectors(model.mesh, q)), sparse)
+
+
+# --- Navier-Stokes damping ----------------------------------------------------------------------
+def _viscous_pk2(F: NDArray, Fdot: NDArray, material: Material) -> NDArray:
+    """S_v = J [2 mu C^-1 Edot C^-1 + lambda_v tr(C^-1 Edot) C^-1] (pulled-back Newtonian stress)."""
+    C = np.einsum("...iI,...iJ->...IJ", F, F)
+    Cinv, _ = _inv2(C)
+    J = _inv2(F)[1]  # det F
+    FtFd = np.einsum("...iI,...iJ->...IJ", F, Fdot)
+    Edot = 0.5 * (FtFd + np.swapaxes(FtFd, -1, -2))
+    CEC = Cinv @ Edot @ Cinv
+    S = 2.0 * material.viscosity_pa_s * CEC
+    if material.bulk_viscosity_pa_s:
+        tr = np.einsum("...IJ,...JI->...", Cinv, Edot)
+        S = S + material.bulk_viscosity_pa_s * tr[..., None, None] * Cinv
+    return J[..., None, None] * S
+
+
+def element_damping_forces(model: BeamModel, e_vec: NDArray, edot_vec: NDArray) -> NDArray:
+    """Element viscous forces Q_v: (..., e, 6, 2) x2 -> (..., e, 12)."""
+    quad = model.full
+    F = deformation_gradient(e_vec, quad)
+    Fdot = deformation_gradient(edot_vec, quad)
+    return _nodal_force(F @ _viscous_pk2(F, Fdot, model.material), quad)
+
+
+def damping_forces(model: BeamModel, q: NDArray, qdot: NDArray) -> NDArray:
+    """Generalized Navier-Stokes damping forces Q_v(q, qdot): (..., n_dof) -> (..., n_dof)."""
+    mesh = model.mesh
+    return assemble_vector(mesh, element_damping_forces(model, _vectors(mesh, q), _vectors(mesh, qdot)))
+
+
+def element_damping_matrix(model: BeamModel, e_vec: NDArray) -> NDArray:
+    """C_d = -dQ_v/d(edot) = int B^T D_v B dV_o (Q_v is linear in edot): -> (..., e, 12, 12)."""
+    quad, mat = model.full, model.material
+    F = deformation_gradient(e_vec, quad)
+    B = _strain_jacobian(F, quad.grad)
+    Cinv, _ = _inv2(np.einsum("...iI,...iJ->...IJ", F, F))
+    J = _inv2(F)[1]
+    # 4th-order viscous tangent D_IJKL = J [mu (Ci_IK Ci_JL + Ci_IL Ci_JK) + lambda_v Ci_IJ Ci_KL]
+    D4 = mat.viscosity_pa_s * (
+        np.einsum("...IK,...JL->...IJKL", Cinv, Cinv) + np.einsum("...IL,...JK->...IJKL", Cinv, Cinv)
+    ) + mat.bulk_viscosity_pa_s * np.einsum("...IJ,...KL->...IJKL", Cinv, Cinv)
+    D4 = J[..., None, None, None, None] * D4
+    idx = ((0, 0), (1, 1), (0, 1))
+    # Voigt strain-rate column v carries 2*Edot_12 for v = 2, so the (K, L) = (0, 1) entry is used once.
+    Dv = np.stack([np.stack([D4[..., I, J, K, L] for (K, L) in idx], -1) for (I, J) in idx], -2)
+    return np.einsum("eq,...eqva,...eqvw,...eqwb->...eab", quad.dV, B, Dv, B)
+
+
+def damping_matrix(model: BeamModel, q: NDArray, sparse: bool | None = None):
+    """Global damping matrix C_d(q) = -dQ_v/d(qdot), (n_dof, n_dof)."""
+    return assemble_matrix(model.mesh, element_damping_matrix(model, _vectors(model.mesh, q)), sparse)
+
+
+def element_damping_stiffness(model: BeamModel, e_vec: NDArray, edot_vec: NDArray) -> NDArray:
+    """-dQ_v/de by complex step (exact to round-off; the closed form is long): -> (..., e, 12, 12).
+
+    The 12 perturbations of every element are one extra batch axis, so this is one kernel call.
+    """
+    h = 1e-30
+    shape = e_vec.shape
+    flat = e_vec.reshape(shape[:-2] + (12,))
+    steps = flat[..., None, :, :] + 1j * h * np.eye(12)[:, None, :]  # (..., b, e, 12)
+    steps = steps.reshape(shape[:-3] + (12,) + shape[-3:])
+    Q = element_damping_forces(model, steps, edot_vec[..., None, :, :, :])  # (..., b, e, 12)
+    return -np.moveaxis(Q.imag / h, -3, -1)  # (..., e, a, b)
+
+
+def damping_stiffness(model: BeamModel, q: NDArray, qdot: NDArray, sparse: bool | None = None):
+    """Global -dQ_v/dq at (q, qdot), (n_dof, n_dof)."""
+    mesh = model.mesh
+    K = element_damping_stiffness(model, _vectors(mesh, q), _vectors(mesh, qdot))
+    return assemble_matrix(mesh, K, sparse)
+
+
+def dissipation_power(model: BeamModel, q: NDArray, qdot: NDArray) -> NDArray:
+    """-Q_v . qdot = int sigma_v : d dv >= 0, W."""
+    return -np.einsum("...a,...a->...", damping_forces(model, q, qdot), qdot)
+
+
+# --- applied loads ------------------------------------------------------------------------------
+def point_force(mesh: Mesh, x1: float, x2: float, force_n: ArrayLike) -> NDArray:
+    """Generalized force of a force F at material point (x1 along the body, x2 across), Eq. 9-11.
+
+    Q = S(x_P)^T F on the element that contains x1; returns (n_dof,).
+    """
+    if not (0.0 <= x1 <= mesh.length_m) or abs(x2) > 0.5 * mesh.height_m + 1e-12:
+        raise ValueError(f"point ({x1}, {x2}) m lies outside the body [0, {mesh.length_m}] x ±{mesh.height_m / 2}")
+    element, local = mesh.locate(np.array([x1]))
+    s = shape_functions(local, x2, mesh.element_length_m)[0]
+    Q_el = np.zeros((mesh.n_elements, 12))
+    Q_el[element[0]] = np.einsum("k,i->ki", s, np.asarray(force_n, dtype=float)).ravel()
+    return assemble_vector(mesh, Q_el)
+
+
+def distributed_load(mesh: Mesh, force_per_length, x2: float = 0.0, n_points: int = 4) -> NDArray:
+    """Generalized force of a line load along x1 at height x2 (N/m, a 2-vector or a function of x1).
+
+    Q = int S(x1, x2)^T f(x1) dx1 over the straight configuration; (n_dof,).
+    """
+    l = mesh.element_length_m
+    p, w = gauss_legendre(n_points, 0.0, l)
+    s = shape_functions(p, x2, l)  # (q, 6)
+    x_body = mesh.node_x1[:-1, None] + p[None, :]  # (e, q)
+    if callable(force_per_length):
+        f = np.asarray(force_per_length(x_body), dtype=float).reshape(mesh.n_elements, n_points, 2)
+    else:
+        f = np.broadcast_to(np.asarray(force_per_length, dtype=float), (mesh.n_elements, n_points, 2))
+    Q_el = np.einsum("q,qk,eqi->eki", w, s, f).reshape(mesh.n_elements, 12)
+    return assemble_vector(mesh, Q_el)
+
+
+def position_at(mesh: Mesh, q: NDArray, x1: ArrayLike, x2: ArrayLike) -> NDArray:
+    """r = S(x) e at body points: q (..., n_dof), x1/x2 (n,) -> (..., n, 2)."""
+    element, local = mesh.locate(np.asarray(x1, dtype=float).ravel())
+    s = shape_functions(local, np.broadcast_to(np.asarray(x2, float).ravel(), local.shape), mesh.element_length_m)
+    e_vec = _vectors(mesh, q)[..., element, :, :]  # (..., n, 6, 2)
+    return np.einsum("nk,...nki->...ni", s, e_vec)

@@ -1,0 +1,89 @@
+"""Small frozen dataclasses of arrays that stages pass to each other (batch-first shapes, SI units)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def _frozen(a, dtype=float) -> NDArray:
+    a = np.array(a, dtype=dtype)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class PointCloud:
+    """Measured points of the body over one or more frames (paper Sect. 7).
+
+    Points of all frames are stored flat; ``frame`` says which frame each point belongs to.
+    times_s: (n_frames,) s; frame: (n_points,) int in [0, n_frames); material: (n_points, 2) the
+    straight-configuration coordinates (x1 along the body from the fixed end, x2 across from the
+    centreline) in m; spatial: (n_points, 2) the measured positions (X, Y) in m; weights: (n_points,)
+    mass coefficients m_p of Eq. 18 (1 for even point distributions).
+    """
+
+    times_s: NDArray
+    frame: NDArray
+    material: NDArray
+    spatial: NDArray
+    weights: NDArray = field(default=None)  # type: ignore[assignment]
+    source: str = ""  # file or folder the points came from, for messages and logs
+
+    def __post_init__(self) -> None:
+        frame = _frozen(self.frame, int)
+        material = _frozen(self.material).reshape(-1, 2)
+        spatial = _frozen(self.spatial).reshape(-1, 2)
+        n = len(frame)
+        weights = np.ones(n) if self.weights is None else self.weights
+        object.__setattr__(self, "times_s", _frozen(self.times_s).reshape(-1))
+        object.__setattr__(self, "frame", frame)
+        object.__setattr__(self, "material", material)
+        object.__setattr__(self, "spatial", spatial)
+        object.__setattr__(self, "weights", _frozen(weights))
+        if not (len(material) == len(spatial) == len(self.weights) == n):
+            raise ValueError("frame, material, spatial and weights must have one row per point")
+        if n and (frame.min() < 0 or frame.max() >= len(self.times_s)):
+            raise ValueError("frame indices must lie in [0, n_frames)")
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.times_s)
+
+    def select(self, k: int) -> "PointCloud":
+        """The points of frame k alone, as a one-frame cloud."""
+        m = self.frame == k
+        return PointCloud([self.times_s[k]], np.zeros(m.sum(), int), self.material[m], self.spatial[m],
+                          self.weights[m], self.source)
+
+
+@dataclass(frozen=True)
+class NodalFrames:
+    """ANCF nodal coordinates of the body at a series of times (reconstruction output, Eq. 18).
+
+    times_s: (n_frames,) s; q: (n_frames, n_dof) with node dofs [x, y, r_x1, r_x2, r_y1, r_y2];
+    rms_residual_m, max_residual_m: (n_frames,) distance between the fitted field and the points.
+    n_elements/length_m/height_m/width_m describe the mesh (width may be None when unknown).
+    """
+
+    times_s: NDArray
+    q: NDArray
+    n_elements: int
+    length_m: float
+    height_m: float
+    width_m: float | None = None
+    rms_residual_m: NDArray | None = None
+    max_residual_m: NDArray | None = None
+    method: str = ""  # which projection produced q ("least_squares" or "mass_matrix")
+
+    def __post_init__(self) -> None:
+        q = _frozen(self.q)
+        if q.ndim != 2 or q.shape[1] != 6 * (self.n_elements + 1):
+            raise ValueError(f"q must be (n_frames, {6 * (self.n_elements + 1)}), got {q.shape}")
+        object.__setattr__(self, "q", q)
+        object.__setattr__(self, "times_s", _frozen(self.times_s).reshape(-1))
+        for name in ("rms_residual_m", "max_residual_m"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, _frozen(getattr(self, name)).reshape(-1))
