@@ -87,3 +87,27 @@ class NodalFrames:
         for name in ("rms_residual_m", "max_residual_m"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, _frozen(getattr(self, name)).reshape(-1))
+
+
+@dataclass(frozen=True)
+class ActuationForces:
+    """Inverse-dynamics result on a time grid (paper Eq. 5-7, 19).
+
+    times_s: (n_t,); q, qdot, qddot: (n_t, n_dof) the prescribed (and, if partially constrained,
+    integrated) motion; constrained_dofs: (n_c,) indices of the rheonomic constraints C_s (coordinate
+    constraints q[c] = f(t)); support_dofs: (n_m,) indices held by the supports C_m; multipliers:
+    (n_t, n_c) lambda_s; support_reactions: (n_t, n_m) lambda_m; actuation: (n_t, n_dof) generalized
+    actuation forces Q_ca = -C_sq^T lambda_s (N for position dofs, N*m for gradient dofs).
+    """
+
+    times_s: NDArray
+    q: NDArray
+    qdot: NDArray
+    qddot: NDArray
+    constrained_dofs: NDArray
+    support_dofs: NDArray
+    multipliers: NDArray
+    support_reactions: NDArray
+    actuation: NDArray
+    fully_constrained: bool
+    constraint_residual: float = 0.0  # max |C_s| over the run (position level), m or dimensionless
