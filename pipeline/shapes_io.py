@@ -1,0 +1,435 @@
+"""Point-cloud readers (CSV, NPZ, JSON) and the shapes.json writer/reader. SI units throughout.
+
+Point files (one row per measured point; frames are told apart by ``frame``):
+
+* **CSV** -- header ``frame,time,x1,x2,X,Y`` or ``frame,time,x1,x2,X,Y,weight``; ``frame`` an integer
+  label (any integers; frames are ordered by label), ``time`` in s (the same on every row of a frame),
+  ``x1, x2`` the material coordinates in the straight configuration in m (x1 in [0, L] from the fixed
+  end, x2 in [-H/2, H/2] from the centreline), ``X, Y`` the measured position in m, ``weight`` the mass
+  coefficient m_p of Eq. 18 (default 1). Lines starting with ``#`` are comments.
+* **NPZ** -- 1-D arrays ``frame`` (int labels), ``x1``, ``x2``, ``X``, ``Y`` (one entry per point),
+  optional ``weight``; and either ``time`` (one entry per point, like the CSV column) or ``times_s``
+  (one entry per frame; then ``frame`` holds 0-based indices into it). Optional scalars ``length_m``,
+  ``height_m``, ``width_m``.
+* **JSON** (written by the imaging stage, ``write_points_json``)::
+
+    {"schema": "msc.pointcloud/1",
+     "units": {"length": "m", "time": "s"},
+     "length_m": 0.5, "height_m": 0.2, "width_m": 0.015,          # width_m optional (or null)
+     "frames": [{"time_s": 0.0, "image": "frame_000.png",          # image optional
+                 "x1": [...], "x2": [...], "X": [...], "Y": [...], # equal lengths, m
+                 "weight": [...]}]}                                # optional
+
+shapes.json (``write_shapes`` / ``read_shapes``)::
+
+    {"schema": "msc.shapes/1",
+     "units": {"length": "m", "time": "s", "gradients": "1"},
+     "source": "points.csv",
+     "mesh": {"n_elements": 8, "length_m": 0.5, "height_m": 0.2, "width_m": 0.015 or null},
+     "coordinate_order": ["x", "y", "r_x1", "r_x2", "r_y1", "r_y2"],
+     "method": "least_squares",
+     "frames": [{"time_s": 0.0, "nodes": [[x, y, r_x1, r_x2, r_y1, r_y2], ...],   # n_elements + 1 nodes
+                 "rms_residual_m": 1e-5, "max_residual_m": 3e-5, "method": "least_squares"}]}
+
+Nodes are listed from the fixed end (node 1 in the paper) to the free end; r_x = dr/dx1, r_y = dr/dx2.
+All writes are atomic (temporary file in the same folder, then os.replace).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .artifacts import NodalFrames, PointCloud
+
+POINTCLOUD_SCHEMA = "msc.pointcloud/1"
+SHAPES_SCHEMA = "msc.shapes/1"
+COORDINATE_ORDER = ["x", "y", "r_x1", "r_x2", "r_y1", "r_y2"]
+CSV_COLUMNS = ["frame", "time", "x1", "x2", "X", "Y"]
+
+
+class InputFileError(ValueError):
+    """A point file or shapes file that cannot be used; the message names the file and the field/line."""
+
+
+@dataclass(frozen=True)
+class PointsFile:
+    """A point cloud read from a file, with the body dimensions the file states (None when it does not)."""
+
+    cloud: PointCloud
+    length_m: float | None = None
+    height_m: float | None = None
+    width_m: float | None = None
+
+
+# --- atomic writes ---------------------------------------------------------------------------------
+def atomic_write_text(path: Path | str, text: str) -> Path:
+    """Write text to path via a temporary file in the same folder and os.replace (no partial file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+# --- point clouds ----------------------------------------------------------------------------------
+def read_points(path: Path | str) -> PointsFile:
+    """Read a point cloud from .csv, .npz or .json (see the module docstring for the formats)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(f"{path}: no such file; give a .csv, .npz or .json point file or a folder of photos")
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        return _read_csv(path)
+    if suffix == ".npz":
+        return _read_npz(path)
+    if suffix == ".json":
+        return _read_json(path)
+    raise InputFileError(f"{path}: unknown point-file type {path.suffix!r}; use .csv, .npz or .json")
+
+
+def _cloud_from_rows(path, labels, time, x1, x2, X, Y, weight, line_of=None) -> PointCloud:
+    """Group per-point rows by frame label; the time must agree within a frame."""
+    if len(labels) == 0:
+        raise InputFileError(f"{path}: the file holds no points; add rows of frame,time,x1,x2,X,Y")
+    if not np.all(np.isfinite(labels)) or np.any(labels != np.round(labels)):
+        p = int(np.flatnonzero(~np.isfinite(labels) | (labels != np.round(labels)))[0])
+        raise InputFileError(f"{path}: {_at(line_of, p)}: frame must be an integer label, got {labels[p]}")
+    unique, frame = np.unique(labels.astype(np.int64), return_inverse=True)
+    times = np.full(len(unique), np.nan)
+    first = np.full(len(unique), -1)
+    order = np.arange(len(frame))[::-1]
+    first[frame[order]] = order  # first row of each frame
+    times = time[first]
+    mismatch = np.abs(time - times[frame]) > 1e-12 * np.maximum(1.0, np.abs(times[frame]))
+    if np.any(mismatch):
+        p = int(np.flatnonzero(mismatch)[0])
+        raise InputFileError(
+            f"{path}: {_at(line_of, p)}: time {time[p]:g} s differs from {times[frame[p]]:g} s given earlier for "
+            f"frame {unique[frame[p]]}; every row of a frame must carry the same time")
+    if weight is not None and np.any(weight < 0):
+        p = int(np.flatnonzero(weight < 0)[0])
+        raise InputFileError(f"{path}: {_at(line_of, p)}: weight {weight[p]:g} is negative; weights are mass "
+                             "coefficients >= 0")
+    return PointCloud(times, frame, np.stack([x1, x2], -1), np.stack([X, Y], -1), weight, str(path))
+
+
+def _at(line_of, p: int) -> str:
+    return f"line {line_of(p)}" if line_of else f"point {p}"
+
+
+def _read_csv(path: Path) -> PointsFile:
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputFileError(f"{path}: cannot read the file ({exc})") from None
+    lines = text.splitlines()
+    data_lines: list[int] = []  # 1-based line numbers of data rows
+    header = None
+    for number, line in enumerate(lines, 1):
+        stripped = line.strip()
+        if not stripped or stripped.startswith("#"):
+            continue
+        if header is None:
+            header = (number, [c.strip() for c in stripped.split(",")])
+            continue
+        data_lines.append(number)
+    if header is None:
+        raise InputFileError(f"{path}: empty file; the first line must be the header {','.join(CSV_COLUMNS)}[,weight]")
+    number, columns = header
+    if columns not in (CSV_COLUMNS, CSV_COLUMNS + ["weight"]):
+        raise InputFileError(
+            f"{path}: line {number}: header is {','.join(columns)!r}; expected {','.join(CSV_COLUMNS)} or "
+            f"{','.join(CSV_COLUMNS)},weight (times in s, lengths in m)")
+    n_col = len(columns)
+    rows = None
+    try:  # fast path; on any problem parse line by line, which names the bad line
+        if not data_lines:
+            raise ValueError("no data rows")
+        rows = np.loadtxt(io.StringIO("\n".join(lines[n - 1] for n in data_lines)), delimiter=",", ndmin=2)
+        if rows.shape != (len(data_lines), n_col):
+            rows = None
+    except ValueError:
+        rows = None
+    if rows is None:
+        rows = _parse_rows(path, lines, data_lines, columns)
+    bad = ~np.isfinite(rows)
+    if bad.any():
+        i, j = (int(v[0]) for v in np.nonzero(bad))
+        raise InputFileError(f"{path}: line {data_lines[i]}: {columns[j]} is {rows[i, j]}; every value must be finite")
+    weight = rows[:, 6] if n_col == 7 else None
+    cloud = _cloud_from_rows(path, rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3], rows[:, 4], rows[:, 5], weight,
+                             line_of=lambda p: data_lines[p])
+    return PointsFile(cloud)
+
+
+def _parse_rows(path, lines, data_lines, columns) -> np.ndarray:
+    n_col = len(columns)
+    rows = np.empty((len(data_lines), n_col))
+    for i, number in enumerate(data_lines):
+        fields = lines[number - 1].split(",")
+        if len(fields) != n_col:
+            raise InputFileError(f"{path}: line {number}: {len(fields)} values, expected {n_col} ({','.join(columns)})")
+        try:
+            rows[i] = [float(f) for f in fields]
+        except ValueError:
+            bad = next(j for j, f in enumerate(fields) if not _is_float(f))
+            raise InputFileError(f"{path}: line {number}: {columns[bad]} = {fields[bad].strip()!r} is not a number") from None
+    return rows
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+def _read_npz(path: Path) -> PointsFile:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: np.asarray(z[k]) for k in z.files}
+    except Exception as exc:  # zipfile, pickle and format errors all mean "not a usable .npz"
+        raise InputFileError(f"{path}: not a readable .npz file ({type(exc).__name__}: {exc})") from None
+    required = ["frame", "x1", "x2", "X", "Y"]
+    missing = [k for k in required if k not in data]
+    if missing or ("time" not in data and "times_s" not in data):
+        missing += [] if ("time" in data or "times_s" in data) else ["time or times_s"]
+        raise InputFileError(f"{path}: missing array(s) {', '.join(missing)}; a point .npz holds frame, time "
+                             "(per point) or times_s (per frame), x1, x2, X, Y and optionally weight")
+    n = data["frame"].size
+    for k in required + ["weight", "time"]:
+        if k in data:
+            if data[k].ndim != 1 or data[k].size != n:
+                raise InputFileError(f"{path}: array {k} has shape {data[k].shape}; expected ({n},), one entry per point")
+            if not np.issubdtype(data[k].dtype, np.number) or not np.all(np.isfinite(data[k])):
+                raise InputFileError(f"{path}: array {k} must hold finite numbers")
+    floats = {k: data[k].astype(float) for k in required + ["weight", "time"] if k in data}
+    weight = floats.get("weight")
+    if "time" in data:
+        cloud = _cloud_from_rows(path, floats["frame"], floats["time"], floats["x1"], floats["x2"], floats["X"],
+                                 floats["Y"], weight)
+    else:
+        times = np.asarray(data["times_s"], float).reshape(-1)
+        frame = data["frame"]
+        if not np.issubdtype(frame.dtype, np.integer) and np.any(frame != np.round(frame)):
+            raise InputFileError(f"{path}: array frame must hold integer indices into times_s")
+        frame = frame.astype(np.int64)
+        if n and (frame.min() < 0 or frame.max() >= len(times)):
+            raise InputFileError(f"{path}: frame indices must lie in [0, {len(times)}) (the length of times_s)")
+        if not np.all(np.isfinite(times)):
+            raise InputFileError(f"{path}: array times_s must hold finite times in s")
+        if weight is not None and np.any(weight < 0):
+            raise InputFileError(f"{path}: array weight has negative entries; weights are mass coefficients >= 0")
+        cloud = PointCloud(times, frame, np.stack([floats["x1"], floats["x2"]], -1),
+                           np.stack([floats["X"], floats["Y"]], -1), weight, str(path))
+    dims = {}
+    for k in ("length_m", "height_m", "width_m"):
+        if k in data:
+            value = float(np.asarray(data[k]).reshape(-1)[0])
+            dims[k] = value if math.isfinite(value) else None
+    return PointsFile(cloud, **dims)
+
+
+def _load_json(path: Path, what: str) -> dict:
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot read the file ({exc})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        where = f"line {exc.lineno}, column {exc.colno}" if isinstance(exc, json.JSONDecodeError) else "encoding"
+        raise InputFileError(f"{path}: not valid JSON ({where}: {getattr(exc, 'msg', exc)}); is it a {what} file?") from None
+    if not isinstance(doc, dict):
+        raise InputFileError(f"{path}: expected a JSON object with \"schema\", got {type(doc).__name__}")
+    return doc
+
+
+def _number(path, doc, key, field_name, required=True, positive=False):
+    value = doc.get(key)
+    if value is None:
+        if required:
+            raise InputFileError(f"{path}: field {field_name} is missing; give it in SI units")
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputFileError(f"{path}: field {field_name} must be a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise InputFileError(f"{path}: field {field_name} must be positive, got {value!r}")
+    return float(value)
+
+
+def _read_json(path: Path) -> PointsFile:
+    doc = _load_json(path, "point-cloud")
+    if doc.get("schema") != POINTCLOUD_SCHEMA:
+        hint = " (this is a shapes file; pass it to the trajectory stage)" if doc.get("schema") == SHAPES_SCHEMA else ""
+        raise InputFileError(f"{path}: field schema is {doc.get('schema')!r}; expected {POINTCLOUD_SCHEMA!r}{hint}")
+    frames = doc.get("frames")
+    if not isinstance(frames, list) or not frames:
+        raise InputFileError(f"{path}: field frames must be a non-empty list of frames")
+    times, parts = [], []
+    for k, fr in enumerate(frames):
+        name = f"frames[{k}]"
+        if not isinstance(fr, dict):
+            raise InputFileError(f"{path}: field {name} must be an object with time_s, x1, x2, X, Y")
+        times.append(_number(path, fr, "time_s", f"{name}.time_s"))
+        arrays = []
+        for key in ("x1", "x2", "X", "Y", "weight"):
+            value = fr.get(key)
+            if value is None and key == "weight":
+                arrays.append(None)
+                continue
+            try:
+                a = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                a = None
+            if a is None or a.ndim != 1:
+                raise InputFileError(f"{path}: field {name}.{key} must be a list of numbers")
+            if not np.all(np.isfinite(a)):
+                raise InputFileError(f"{path}: field {name}.{key} holds a NaN or infinite value")
+            arrays.append(a)
+        n = len(arrays[0])
+        for key, a in zip(("x1", "x2", "X", "Y", "weight"), arrays):
+            if a is not None and len(a) != n:
+                raise InputFileError(f"{path}: field {name}.{key} has {len(a)} values, {name}.x1 has {n}; "
+                                     "give one value per point")
+        if arrays[4] is not None and np.any(arrays[4] < 0):
+            raise InputFileError(f"{path}: field {name}.weight has negative values; weights are mass coefficients >= 0")
+        parts.append(arrays)
+    frame = np.concatenate([np.full(len(p[0]), k) for k, p in enumerate(parts)])
+    cat = [np.concatenate([p[i] for p in parts]) for i in range(4)]
+    any_weight = any(p[4] is not None for p in parts)
+    weight = np.concatenate([p[4] if p[4] is not None else np.ones(len(p[0])) for p in parts]) if any_weight else None
+    cloud = PointCloud(np.array(times), frame, np.stack(cat[:2], -1), np.stack(cat[2:], -1), weight, str(path))
+    return PointsFile(cloud, _number(path, doc, "length_m", "length_m", positive=True),
+                      _number(path, doc, "height_m", "height_m", positive=True),
+                      _number(path, doc, "width_m", "width_m", required=False, positive=True))
+
+
+def write_points_json(path: Path | str, cloud: PointCloud, length_m: float, height_m: float,
+                      width_m: float | None = None, images: list[str] | None = None) -> Path:
+    """Write a point cloud as msc.pointcloud/1 JSON (atomically); images: one name per frame, optional."""
+    frames = []
+    for k in range(cloud.n_frames):
+        m = cloud.frame == k
+        fr = {"time_s": float(cloud.times_s[k])}
+        if images is not None:
+            fr["image"] = str(images[k])
+        fr.update({"x1": cloud.material[m, 0].tolist(), "x2": cloud.material[m, 1].tolist(),
+                   "X": cloud.spatial[m, 0].tolist(), "Y": cloud.spatial[m, 1].tolist()})
+        if not np.all(cloud.weights == 1.0):
+            fr["weight"] = cloud.weights[m].tolist()
+        frames.append(fr)
+    doc = {"schema": POINTCLOUD_SCHEMA, "units": {"length": "m", "time": "s"}, "length_m": float(length_m),
+           "height_m": float(height_m), "width_m": None if width_m is None else float(width_m), "frames": frames}
+    return atomic_write_text(path, json.dumps(doc, allow_nan=False) + "\n")
+
+
+def write_points_csv(path: Path | str, cloud: PointCloud) -> Path:
+    """Write a point cloud as CSV frame,time,x1,x2,X,Y,weight (atomically, full float precision)."""
+    t = cloud.times_s[cloud.frame]
+    rows = np.column_stack([cloud.frame, t, cloud.material, cloud.spatial, cloud.weights])
+    body = "\n".join(f"{int(r[0])}," + ",".join(repr(float(v)) for v in r[1:]) for r in rows)
+    return atomic_write_text(path, ",".join(CSV_COLUMNS + ["weight"]) + "\n" + body + "\n")
+
+
+# --- shapes.json -----------------------------------------------------------------------------------
+def shapes_document(frames: NodalFrames, source: str = "") -> dict:
+    """The msc.shapes/1 document of a NodalFrames (see the module docstring)."""
+    nodes = frames.q.reshape(len(frames.times_s), frames.n_elements + 1, 6)
+    n = len(frames.times_s)
+    rms = frames.rms_residual_m if frames.rms_residual_m is not None else [None] * n
+    peak = frames.max_residual_m if frames.max_residual_m is not None else [None] * n
+    return {
+        "schema": SHAPES_SCHEMA,
+        "units": {"length": "m", "time": "s", "gradients": "1"},
+        "source": source,
+        "mesh": {"n_elements": int(frames.n_elements), "length_m": float(frames.length_m),
+                 "height_m": float(frames.height_m),
+                 "width_m": None if frames.width_m is None else float(frames.width_m)},
+        "coordinate_order": COORDINATE_ORDER,
+        "method": frames.method,
+        "frames": [{"time_s": float(frames.times_s[k]), "nodes": nodes[k].tolist(),
+                    "rms_residual_m": None if rms[k] is None else float(rms[k]),
+                    "max_residual_m": None if peak[k] is None else float(peak[k]),
+                    "method": frames.method} for k in range(n)],
+    }
+
+
+def write_shapes(path: Path | str, frames: NodalFrames, source: str = "") -> Path:
+    """Write shapes.json (msc.shapes/1) atomically."""
+    if not np.all(np.isfinite(frames.q)):
+        raise ValueError("refusing to write non-finite nodal coordinates")
+    return atomic_write_text(path, json.dumps(shapes_document(frames, source), indent=1, allow_nan=False) + "\n")
+
+
+def read_shapes(path: Path | str) -> NodalFrames:
+    """Read shapes.json (msc.shapes/1) into NodalFrames; InputFileError names the file and the field."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(f"{path}: no such file; create it with `msc reconstruct ... --out {path.name}`")
+    doc = _load_json(path, "shapes")
+    if doc.get("schema") != SHAPES_SCHEMA:
+        raise InputFileError(f"{path}: field schema is {doc.get('schema')!r}; expected {SHAPES_SCHEMA!r} "
+                             "(written by `msc reconstruct`)")
+    mesh = doc.get("mesh")
+    if not isinstance(mesh, dict):
+        raise InputFileError(f"{path}: field mesh must be an object with n_elements, length_m, height_m, width_m")
+    n_el = mesh.get("n_elements")
+    if isinstance(n_el, bool) or not isinstance(n_el, int) or n_el < 1:
+        raise InputFileError(f"{path}: field mesh.n_elements must be a positive integer, got {n_el!r}")
+    length = _number(path, mesh, "length_m", "mesh.length_m", positive=True)
+    height = _number(path, mesh, "height_m", "mesh.height_m", positive=True)
+    width = _number(path, mesh, "width_m", "mesh.width_m", required=False, positive=True)
+    if doc.get("coordinate_order", COORDINATE_ORDER) != COORDINATE_ORDER:
+        raise InputFileError(f"{path}: field coordinate_order is {doc.get('coordinate_order')!r}; expected "
+                             f"{COORDINATE_ORDER}")
+    frames = doc.get("frames")
+    if not isinstance(frames, list) or not frames:
+        raise InputFileError(f"{path}: field frames must be a non-empty list")
+    times, q, rms, peak, methods = [], [], [], [], set()
+    for k, fr in enumerate(frames):
+        name = f"frames[{k}]"
+        if not isinstance(fr, dict):
+            raise InputFileError(f"{path}: field {name} must be an object with time_s and nodes")
+        times.append(_number(path, fr, "time_s", f"{name}.time_s"))
+        try:
+            nodes = np.asarray(fr.get("nodes"), dtype=float)
+        except (TypeError, ValueError):
+            nodes = np.zeros(0)
+        if nodes.shape != (n_el + 1, 6):
+            raise InputFileError(f"{path}: field {name}.nodes must be {n_el + 1} lists of 6 numbers "
+                                 f"[x, y, r_x1, r_x2, r_y1, r_y2] (mesh.n_elements = {n_el}), got shape {nodes.shape}")
+        if not np.all(np.isfinite(nodes)):
+            raise InputFileError(f"{path}: field {name}.nodes holds a NaN or infinite value")
+        q.append(nodes.ravel())
+        rms.append(_number(path, fr, "rms_residual_m", f"{name}.rms_residual_m", required=False))
+        peak.append(_number(path, fr, "max_residual_m", f"{name}.max_residual_m", required=False))
+        methods.add(fr.get("method", doc.get("method", "")))
+    times_a = np.array(times)
+    if len(times_a) > 1 and np.any(np.diff(times_a) <= 0):
+        k = int(np.flatnonzero(np.diff(times_a) <= 0)[0]) + 1
+        raise InputFileError(f"{path}: field frames[{k}].time_s = {times_a[k]:g} s does not increase from the "
+                             "previous frame; frames must be in time order")
+    method = methods.pop() if len(methods) == 1 else "mixed"
+    return NodalFrames(times_a, np.array(q), n_el, length, height, width,
+                       None if any(v is None for v in rms) else np.array(rms),
+                       None if any(v is None for v in peak) else np.array(peak), method or "")
