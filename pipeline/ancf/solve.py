@@ -23,13 +23,16 @@ from numpy.typing import NDArray
 
 from .forces import (
     BeamModel,
+    _vectors,
     damping_forces,
-    damping_matrix,
-    damping_stiffness,
+    element_damping_matrix,
+    element_damping_stiffness,
+    element_elastic_tangent,
     elastic_forces,
     elastic_tangent,
     strain_energy,
 )
+from .mesh import SPARSE_THRESHOLD, assemble_matrix
 
 #: force_fn(t, q, qdot) -> (Q (n_dof,), dQ/dq (n_dof, n_dof) or None). Applied forces besides gravity.
 ForceFunction = Callable[[float, NDArray, NDArray], tuple[NDArray, NDArray | None]]
@@ -200,7 +203,8 @@ def integrate(
         raise ValueError(f"t_end = {t_end} s must be a positive multiple of dt = {dt} s")
     free = free_dofs(model.n_dof, fixed_dofs)
     M = model.mass_matrix
-    M_ff = M[np.ix_(free, free)]
+    sparse = model.mesh.n_elements > SPARSE_THRESHOLD
+    M_newton = sp.csr_array(M) if sparse else M
     am, af, gam, beta = scheme.alpha_m, scheme.alpha_f, scheme.gamma, scheme.beta
     dq_da = dt * dt * beta * (1.0 - af) / (1.0 - am)
     dv_da = dt * gam * (1.0 - af) / (1.0 - am)
@@ -218,7 +222,7 @@ def integrate(
     q, v = np.array(q0, float), np.array(v0, float)
     v[np.setdiff1d(np.arange(model.n_dof), free)] = 0.0
     acc = np.zeros(model.n_dof)
-    acc[free] = np.linalg.solve(M_ff, applied_forces(model, 0.0, q, v, force_fn, damping, gravity)[free])
+    acc[free] = _solve(_restrict(M_newton, free), applied_forces(model, 0.0, q, v, force_fn, damping, gravity)[free])
     a = acc.copy()  # the generalized-alpha acceleration-like variable
     rows_q, rows_v, rows_a, rows_t = [], [], [], []
 
@@ -235,18 +239,18 @@ def integrate(
             a_new = ((1.0 - af) * acc_new + af * acc - am * a) / (1.0 - am)
             q_new = q + dt * v + dt * dt * ((0.5 - beta) * a + beta * a_new)
             v_new = v + dt * ((1.0 - gam) * a + gam * a_new)
-            Q = applied_forces(model, t, q_new, v_new, force_fn, damping, gravity)
-            r = (M @ acc_new - Q)[free]
-            K = _dense(elastic_tangent(model, q_new))
-            C = np.zeros_like(K)
+            Q = elastic_forces(model, q_new) + (model.gravity_force if gravity else 0.0)
             if damping:
-                K = K + _dense(damping_stiffness(model, q_new, v_new))
-                C = _dense(damping_matrix(model, q_new))
+                Q = Q + damping_forces(model, q_new, v_new)
+            dQ_ext = None
             if force_fn is not None:
-                dQ = force_fn(t, q_new, v_new)[1]
-                if dQ is not None:
-                    K = K - _dense(dQ)
-            A = M_ff + dq_da * K[np.ix_(free, free)] + dv_da * C[np.ix_(free, free)]
+                Q_ext, dQ_ext = force_fn(t, q_new, v_new)
+                Q = Q + Q_ext
+            r = (M_newton @ acc_new - Q)[free]
+            A = _newton_matrix(model, q_new, v_new, dq_da, dv_da, damping, sparse) + M_newton
+            if dQ_ext is not None:
+                A = A - dq_da * (sp.csr_array(dQ_ext) if sparse else _dense(dQ_ext))
+            A = _restrict(A, free)
             da = -_solve(A, r)
             acc_new[free] += da
             iterations += 1
@@ -265,6 +269,16 @@ def integrate(
         if progress is not None:
             progress(t)
     return DynamicSolution(np.array(rows_t), np.array(rows_q), np.array(rows_v), np.array(rows_a), iterations)
+
+
+def _newton_matrix(model: BeamModel, q: NDArray, v: NDArray, dq_da: float, dv_da: float, damping: bool, sparse: bool):
+    """dq_da K_t + dv_da C_t assembled once from element matrices (dense or CSR)."""
+    e_vec, edot_vec = _vectors(model.mesh, q), _vectors(model.mesh, v)
+    A_el = dq_da * element_elastic_tangent(model, e_vec)
+    if damping:
+        A_el += dq_da * element_damping_stiffness(model, e_vec, edot_vec)
+        A_el += dv_da * element_damping_matrix(model, e_vec)
+    return assemble_matrix(model.mesh, A_el, sparse)
 
 
 def kinetic_energy(model: BeamModel, qdot: NDArray) -> NDArray:
