@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -123,6 +123,75 @@ class MemoryRecorder(_StageTimer):
 
     def get(self, path: str) -> list[Record]:
         return [r for r in self.records if r.path == path]
+
+
+class FanoutRecorder:
+    """Forwards every call to several recorders (e.g. rerun and MCAP, or memory and MCAP).
+
+    ``stage(name)`` times the stage once and gives every ``_StageTimer`` recorder the same start /
+    end-or-failed events and seconds (so MCAP and memory agree exactly); other recorders get their
+    own ``stage()`` context.
+    ``close()`` closes all of them even if one fails, then re-raises the first error.
+    Extra methods that only some backends have (``metadata``) are forwarded to those that have them.
+    """
+
+    def __init__(self, recorders: Sequence[Any]) -> None:
+        self.recorders = list(recorders)
+
+    def series(self, path, times_s, values, names=None):
+        for r in self.recorders:
+            r.series(path, times_s, values, names)
+
+    def points(self, path, points, *, time_s=None, frame=None):
+        for r in self.recorders:
+            r.points(path, points, time_s=time_s, frame=frame)
+
+    def lines(self, path, strips, *, time_s=None, frame=None):
+        for r in self.recorders:
+            r.lines(path, strips, time_s=time_s, frame=frame)
+
+    def image(self, path, image, *, frame=None):
+        for r in self.recorders:
+            r.image(path, image, frame=frame)
+
+    def values(self, path, data, *, time_s=None, frame=None):
+        for r in self.recorders:
+            r.values(path, data, time_s=time_s, frame=frame)
+
+    def text(self, path, message, level="info"):
+        for r in self.recorders:
+            r.text(path, message, level)
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        # One timer for every recorder built on _StageTimer (so all logs hold the same seconds);
+        # any other recorder gets its own stage() context.
+        with ExitStack() as stack:
+            for r in self.recorders:
+                if not isinstance(r, _StageTimer):
+                    stack.enter_context(r.stage(name))
+            with _StageTimer.stage(self, name):
+                yield
+
+    def _stage_event(self, name: str, event: str, seconds: float) -> None:
+        for r in self.recorders:
+            if isinstance(r, _StageTimer):
+                r._stage_event(name, event, seconds)
+
+    def metadata(self, name: str, data: Mapping[str, str]) -> None:
+        for r in self.recorders:
+            if hasattr(r, "metadata"):
+                r.metadata(name, data)
+
+    def close(self) -> None:
+        first: BaseException | None = None
+        for r in self.recorders:
+            try:
+                r.close()
+            except BaseException as exc:  # noqa: BLE001  (close the others, then re-raise)
+                first = first or exc
+        if first is not None:
+            raise first
 
 
 NULL_RECORDER = NullRecorder()

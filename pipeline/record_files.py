@@ -1,0 +1,84 @@
+"""Opening the run folder's logs: ``RUN/run.rrd`` and ``RUN/run.mcap`` behind one recorder.
+
+The backends are imported only when asked for, so ``--no-log`` never loads rerun or mcap.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+import uuid
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+from .record import NULL_RECORDER, FanoutRecorder
+
+RRD_NAME = "run.rrd"
+MCAP_NAME = "run.mcap"
+
+
+def sha256_file(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def provenance(plan_path: Path | None, inputs: Sequence[Path], run_id: str) -> dict[str, dict[str, str]]:
+    """Metadata records: ``msc.run`` (version, run id, plan path, text and sha256) and ``msc.inputs``
+    (input path -> sha256), so a schedule can be traced back to its photos."""
+    run = {
+        "msc_version": __version__,
+        "run_id": run_id,
+        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    if plan_path is not None:
+        plan_path = Path(plan_path)
+        run["plan_path"] = str(plan_path)
+        run["plan_sha256"] = sha256_file(plan_path)
+        run["plan_text"] = plan_path.read_text(encoding="utf-8", errors="replace")
+    return {"msc.run": run, "msc.inputs": {str(Path(p)): sha256_file(p) for p in inputs}}
+
+
+@contextmanager
+def open_recorders(
+    out_dir: Path,
+    plan_path: Path | None = None,
+    inputs: Sequence[Path] = (),
+    rrd: bool = True,
+    mcap: bool = True,
+) -> Iterator[Any]:
+    """Yield one recorder that writes ``out_dir/run.rrd`` and ``out_dir/run.mcap`` (either can be off).
+
+    The plan text, its sha256 and every input file's sha256 are stored first (MCAP metadata, and a
+    static markdown document ``metadata/...`` in rerun). Both files are flushed and closed on every
+    way out, including exceptions and KeyboardInterrupt; with both off, yields ``NULL_RECORDER``.
+    """
+    out_dir = Path(out_dir)
+    if not (rrd or mcap):
+        yield NULL_RECORDER
+        return
+    info = provenance(plan_path, inputs, run_id=uuid.uuid4().hex)  # hashes first: a missing input fails early
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fan = FanoutRecorder([])
+    backends = fan.recorders  # filled in place, so a failure while opening still closes what opened
+    try:
+        if mcap:
+            from .record_mcap import McapRecorder
+
+            backends.append(McapRecorder(out_dir / MCAP_NAME))
+            if plan_path is not None:
+                backends[-1].attachment(Path(plan_path).name, Path(plan_path).read_bytes(), "application/yaml")
+        if rrd:
+            from .record_rerun import RerunRecorder
+
+            backends.append(RerunRecorder(out_dir / RRD_NAME, recording_id=info["msc.run"]["run_id"]))
+        for name, data in info.items():
+            fan.metadata(name, data)
+        yield fan
+    finally:
+        fan.close()

@@ -1,0 +1,440 @@
+"""MCAP backend of the recorder (the only module that imports ``mcap``).
+
+Every recorder call becomes JSON messages with a JSON schema (``jsonschema`` + ``json`` encodings),
+on topic ``"/" + path``. Our own schemas are named ``msc.*``; images and text use Foxglove's
+well-known ``foxglove.CompressedImage`` and ``foxglove.Log`` (with a few extra fields that Foxglove
+ignores), and every line record is mirrored as a ``foxglove.SceneUpdate`` on ``/scene/<path>`` so
+that Foxglove's 3D panel can draw the body. The schemas are listed in docs/logging.md.
+
+Times: ``log_time`` is the simulation time in ns (``time_s * 1e9``, clamped at 0), 0 for records
+with no simulation time (photos by frame, settings, text, stage events); ``publish_time`` is the
+wall clock (ns since the Unix epoch); ``sequence`` counts messages in write order, so a reader can
+restore the call order exactly. Exact values travel in the JSON body (``time_s``, ``frame``): JSON
+floats are written with ``repr`` and read back bit for bit.
+
+Crash safety: chunks are small (64 KiB before compression), and every stage boundary finishes the
+open chunk and flushes the file, so a killed process loses at most the current chunk; the finished
+chunks read back with ``mcap.stream_reader.StreamReader`` (see ``pipeline.replay``).
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import math
+import struct
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zstandard
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+
+from . import __version__
+from .record import _StageTimer
+
+CHUNK_SIZE = 64 * 1024
+STAGE_TOPIC = "/stages"
+SCENE_PREFIX = "/scene"
+
+_NUM = {"type": "number"}
+_OPT_NUM = {"type": ["number", "null"]}
+_OPT_INT = {"type": ["integer", "null"]}
+_TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
+_POINT2 = {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}
+_COLOR = {"type": "object", "properties": {k: _NUM for k in "rgba"}}
+_POINT3 = {"type": "object", "properties": {k: _NUM for k in "xyz"}}
+
+#: JSON schemas by name; docs/logging.md documents each field.
+SCHEMAS: dict[str, dict] = {
+    "msc.Series": {
+        "title": "msc.Series",
+        "description": "One time sample of a series: scalar 'value' or channel array 'values' (names in the "
+        "channel metadata 'names'); 'sample' counts 0..count-1 within one recorder call.",
+        "type": "object",
+        "properties": {
+            "time_s": _NUM,
+            "value": _NUM,
+            "values": {"type": "array", "items": _NUM},
+            "sample": {"type": "integer"},
+            "count": {"type": "integer"},
+        },
+        "required": ["time_s", "sample", "count"],
+    },
+    "msc.Points2D": {
+        "title": "msc.Points2D",
+        "description": "2D points [[x, y], ...] in m (pixels under an image path).",
+        "type": "object",
+        "properties": {"time_s": _OPT_NUM, "frame": _OPT_INT, "points": {"type": "array", "items": _POINT2}},
+        "required": ["points"],
+    },
+    "msc.Lines2D": {
+        "title": "msc.Lines2D",
+        "description": "Polylines: strips[i] = [[x, y], ...] in m (pixels under an image path).",
+        "type": "object",
+        "properties": {
+            "time_s": _OPT_NUM,
+            "frame": _OPT_INT,
+            "strips": {"type": "array", "items": {"type": "array", "items": _POINT2}},
+        },
+        "required": ["strips"],
+    },
+    "msc.Values": {
+        "title": "msc.Values",
+        "description": "A small JSON record (settings, residuals, a summary) in 'data'.",
+        "type": "object",
+        "properties": {"time_s": _OPT_NUM, "frame": _OPT_INT, "data": {"type": "object"}},
+        "required": ["data"],
+    },
+    "msc.Stage": {
+        "title": "msc.Stage",
+        "description": "A pipeline stage boundary: event start | end | failed; wall_s = wall seconds since the "
+        "stage started (0 at start); unix_s = wall clock.",
+        "type": "object",
+        "properties": {
+            "name": {"type": "string"},
+            "event": {"type": "string", "enum": ["start", "end", "failed"]},
+            "wall_s": _NUM,
+            "unix_s": _NUM,
+        },
+        "required": ["name", "event", "wall_s"],
+    },
+    # Trimmed copies of Foxglove's published JSON schemas (foxglove-sdk: schemas/jsonschema/*.json),
+    # plus our extra fields (frame, level_name), which Foxglove ignores.
+    "foxglove.CompressedImage": {
+        "title": "foxglove.CompressedImage",
+        "type": "object",
+        "properties": {
+            "timestamp": _TIME,
+            "frame_id": {"type": "string"},
+            "data": {"type": "string", "contentEncoding": "base64"},
+            "format": {"type": "string"},
+            "frame": _OPT_INT,
+        },
+    },
+    "foxglove.Log": {
+        "title": "foxglove.Log",
+        "type": "object",
+        "properties": {
+            "timestamp": _TIME,
+            "level": {"type": "integer", "description": "1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL"},
+            "message": {"type": "string"},
+            "name": {"type": "string"},
+            "file": {"type": "string"},
+            "line": {"type": "integer"},
+            "level_name": {"type": "string"},
+        },
+    },
+    "foxglove.SceneUpdate": {
+        "title": "foxglove.SceneUpdate",
+        "type": "object",
+        "properties": {
+            "deletions": {"type": "array"},
+            "entities": {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "properties": {
+                        "timestamp": _TIME,
+                        "frame_id": {"type": "string"},
+                        "id": {"type": "string"},
+                        "frame_locked": {"type": "boolean"},
+                        "lines": {
+                            "type": "array",
+                            "items": {
+                                "type": "object",
+                                "properties": {
+                                    "type": {"type": "integer", "description": "0 LINE_STRIP"},
+                                    "pose": {"type": "object"},
+                                    "thickness": _NUM,
+                                    "scale_invariant": {"type": "boolean"},
+                                    "points": {"type": "array", "items": _POINT3},
+                                    "color": _COLOR,
+                                },
+                            },
+                        },
+                    },
+                },
+            },
+        },
+    },
+}
+
+_LOG_LEVELS = {"debug": 1, "info": 2, "warn": 3, "warning": 3, "error": 4, "critical": 5, "fatal": 5}
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"{type(obj).__name__} is not JSON-serializable")
+
+
+def _dumps(obj: Any) -> bytes:
+    return json.dumps(obj, default=_json_default, separators=(",", ":"), allow_nan=True).encode()
+
+
+def _stamp(time_s: float | None) -> dict:
+    ns = _ns(time_s)
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _ns(time_s: float | None) -> int:
+    if time_s is None or not math.isfinite(time_s):
+        return 0
+    return max(0, int(round(float(time_s) * 1e9)))
+
+
+def png_bytes(image: np.ndarray) -> bytes:
+    """Lossless PNG of an (H, W) or (H, W, 3) BGR uint8 image (bool masks become 0/255)."""
+    from PIL import Image  # PIL comes with rerun-sdk; imported lazily (no cv2 outside extract.py)
+
+    img = np.asarray(image)
+    if img.dtype == bool:
+        img = img.astype(np.uint8) * 255
+    if img.dtype != np.uint8:
+        raise ValueError(f"image must be uint8 (got {img.dtype})")
+    if img.ndim == 3 and img.shape[2] == 3:
+        pil = Image.fromarray(np.ascontiguousarray(img[:, :, ::-1]), "RGB")
+    elif img.ndim == 2:
+        pil = Image.fromarray(img, "L")
+    else:
+        raise ValueError(f"image must be (H, W) or (H, W, 3) (got shape {img.shape})")
+    buf = io.BytesIO()
+    pil.save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+class McapRecorder(_StageTimer):
+    """Writes every recorder call into an MCAP file (see the module docstring and docs/logging.md).
+
+    Parameters
+    ----------
+    path : the .mcap file (created or overwritten; its folder must exist).
+    chunk_size : bytes of uncompressed messages per chunk; smaller loses less in a crash.
+    scene_updates : also write line records as ``foxglove.SceneUpdate`` on ``/scene/<path>``.
+    """
+
+    def __init__(self, path: str | Path, *, chunk_size: int = CHUNK_SIZE, scene_updates: bool = True) -> None:
+        self.path = Path(path)
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"msc {__version__}")
+        self._schema_ids: dict[str, int] = {}
+        self._channels: dict[tuple, int] = {}
+        self._sequence = 0
+        self._scene_updates = scene_updates
+        self.closed = False
+
+    # -- plumbing -----------------------------------------------------------------------------------
+    def _channel(self, topic: str, schema: str, metadata: Mapping[str, str] | None = None) -> int:
+        meta = dict(metadata or {})
+        key = (topic, schema, tuple(sorted(meta.items())))
+        cid = self._channels.get(key)
+        if cid is None:
+            sid = self._schema_ids.get(schema)
+            if sid is None:
+                sid = self._writer.register_schema(
+                    name=schema, encoding=SchemaEncoding.JSONSchema, data=json.dumps(SCHEMAS[schema]).encode()
+                )
+                self._schema_ids[schema] = sid
+            cid = self._writer.register_channel(
+                topic=topic, message_encoding=MessageEncoding.JSON, schema_id=sid, metadata=meta
+            )
+            self._channels[key] = cid
+        return cid
+
+    def _write(self, channel_id: int, log_time_ns: int, body: bytes) -> None:
+        if self.closed:
+            raise RuntimeError(f"{self.path}: recorder is closed")
+        self._writer.add_message(
+            channel_id, log_time=log_time_ns, data=body, publish_time=time.time_ns(), sequence=self._sequence
+        )
+        self._sequence += 1
+
+    @staticmethod
+    def _topic(path: str) -> str:
+        return "/" + path.strip("/")
+
+    # -- Recorder protocol ---------------------------------------------------------------------------
+    def series(self, path, times_s, values, names=None):
+        t = np.asarray(times_s, dtype=float).reshape(-1)
+        v = np.asarray(values, dtype=float)
+        if v.shape[0] != t.shape[0] or v.ndim not in (1, 2):
+            raise ValueError(f"series {path}: values {v.shape} do not match times {t.shape}")
+        meta = {"kind": "series", "ndim": str(v.ndim)}
+        if names is not None:
+            meta["names"] = json.dumps(list(names))
+        cid = self._channel(self._topic(path), "msc.Series", meta)
+        n = t.shape[0]
+        key = "value" if v.ndim == 1 else "values"
+        vs = v.tolist()
+        ts = t.tolist()
+        for i in range(n):  # one message per sample: Foxglove plots /path.values[k] over log_time
+            body = _dumps({"time_s": ts[i], key: vs[i], "sample": i, "count": n})
+            self._write(cid, _ns(ts[i]), body)
+
+    def points(self, path, points, *, time_s=None, frame=None):
+        cid = self._channel(self._topic(path), "msc.Points2D")
+        self._write(cid, _ns(time_s), _dumps({"time_s": time_s, "frame": frame, "points": np.asarray(points)}))
+
+    def lines(self, path, strips, *, time_s=None, frame=None):
+        arrays = [np.asarray(s) for s in strips]
+        cid = self._channel(self._topic(path), "msc.Lines2D")
+        self._write(cid, _ns(time_s), _dumps({"time_s": time_s, "frame": frame, "strips": arrays}))
+        if self._scene_updates:
+            sid = self._channel(SCENE_PREFIX + self._topic(path), "foxglove.SceneUpdate")
+            entity = {
+                "timestamp": _stamp(time_s),
+                "frame_id": "body",
+                "id": path,
+                "frame_locked": False,
+                "lines": [
+                    {
+                        "type": 0,
+                        "thickness": 2.0,
+                        "scale_invariant": True,
+                        "color": {"r": 0.2, "g": 0.6, "b": 1.0, "a": 1.0},
+                        "points": [{"x": float(p[0]), "y": float(p[1]), "z": 0.0} for p in np.reshape(a, (-1, 2))],
+                    }
+                    for a in arrays
+                ],
+            }
+            self._write(sid, _ns(time_s), _dumps({"deletions": [], "entities": [entity]}))
+
+    def image(self, path, image, *, frame=None):
+        cid = self._channel(self._topic(path), "foxglove.CompressedImage")
+        body = {
+            "timestamp": _stamp(None),
+            "frame_id": path,
+            "format": "png",
+            "data": base64.b64encode(png_bytes(image)).decode("ascii"),
+            "frame": frame,
+        }
+        self._write(cid, 0, _dumps(body))
+
+    def values(self, path, data, *, time_s=None, frame=None):
+        cid = self._channel(self._topic(path), "msc.Values")
+        self._write(cid, _ns(time_s), _dumps({"time_s": time_s, "frame": frame, "data": dict(data)}))
+
+    def text(self, path, message, level="info"):
+        cid = self._channel(self._topic(path), "foxglove.Log")
+        now = time.time_ns()
+        body = {
+            "timestamp": {"sec": now // 1_000_000_000, "nsec": now % 1_000_000_000},
+            "level": _LOG_LEVELS.get(str(level).lower(), 2),
+            "message": str(message),
+            "name": path,
+            "file": "",
+            "line": 0,
+            "level_name": str(level),
+        }
+        self._write(cid, 0, _dumps(body))
+
+    def _stage_event(self, name, event, seconds):
+        cid = self._channel(STAGE_TOPIC, "msc.Stage")
+        body = {"name": name, "event": event, "wall_s": float(seconds), "unix_s": time.time()}
+        self._write(cid, 0, _dumps(body))
+        self.flush()  # a stage boundary finishes the chunk: a later crash keeps this stage's messages
+
+    # -- extras (not in the protocol) ---------------------------------------------------------------
+    def metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """A named key-value metadata record (strings), written at once outside any chunk."""
+        self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+        self._file.flush()
+
+    def attachment(self, name: str, data: bytes, media_type: str = "text/plain") -> None:
+        """A file attached to the log (e.g. the plan), written at once."""
+        now = time.time_ns()
+        self._writer.add_attachment(create_time=now, log_time=0, name=name, media_type=media_type, data=data)
+        self._file.flush()
+
+    def flush(self) -> None:
+        """Finish the open chunk and flush it to the OS."""
+        if self.closed:
+            return
+        if hasattr(self._writer, "flush"):  # mcap >= 1.6
+            self._writer.flush()
+        else:  # older mcap: finish the chunk through the private method, then flush the file
+            self._writer._Writer__finalize_chunk()
+            self._file.flush()
+
+    def close(self) -> None:
+        """Write the summary and index and close the file; safe to call twice."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+
+# -- reading ----------------------------------------------------------------------------------------
+@dataclass
+class RawLog:
+    """What ``read_mcap`` found: messages as (topic, schema name, channel metadata, sequence,
+    log_time_ns, JSON bytes) in file order, metadata records, attachments, the writer's library."""
+
+    complete: bool
+    messages: list[tuple[str, str, dict, int, int, bytes]]
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    attachments: dict[str, bytes] = field(default_factory=dict)
+    library: str = ""
+
+
+def read_mcap(path: str | Path) -> RawLog:
+    """Read an MCAP file sequentially, also when it was left by a killed writer.
+
+    A complete file ends with a footer (``complete=True``). A file without one (killed process)
+    keeps every message of its finished chunks; the torn tail is dropped (``complete=False``).
+    Raises ``mcap.exceptions.InvalidMagic`` (or another error) if the file is not MCAP at all.
+    """
+    from mcap.exceptions import EndOfFile, McapError
+    from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
+    schemas: dict[int, str] = {}
+    chans: dict[int, tuple[str, str, dict]] = {}
+    log = RawLog(complete=False, messages=[])
+    with open(path, "rb") as f:
+        records = StreamReader(f, validate_crcs=True).records
+        first = True
+        while True:
+            try:
+                rec = next(records)
+            except StopIteration:
+                break
+            except (EndOfFile, McapError, ValueError, KeyError, struct.error, EOFError, zstandard.ZstdError):
+                if first:
+                    raise
+                break  # torn tail of a killed run: keep what came before
+            if first:
+                if not isinstance(rec, Header):
+                    raise ValueError("the file does not start with an MCAP header")
+                log.library = rec.library
+                first = False
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec.name
+            elif isinstance(rec, Channel):
+                chans[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""), dict(rec.metadata))
+            elif isinstance(rec, Message):
+                topic, schema, meta = chans[rec.channel_id]
+                log.messages.append((topic, schema, meta, rec.sequence, rec.log_time, rec.data))
+            elif isinstance(rec, Metadata):
+                log.metadata[rec.name] = dict(rec.metadata)
+            elif isinstance(rec, Attachment):
+                log.attachments[rec.name] = bytes(rec.data)
+            elif isinstance(rec, Footer):
+                log.complete = True
+    if first:
+        raise ValueError("empty MCAP file")
+    return log

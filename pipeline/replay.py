@@ -1,0 +1,292 @@
+"""Reading an msc MCAP log back: summary, channel export to CSV, records, conversion to .rrd.
+
+Works on complete files and on files left by a killed run (no summary, a torn last chunk): the file
+is read sequentially and every finished chunk is kept (``RunLog.complete`` tells which case it was).
+``mcap`` itself is only imported in ``pipeline.record_mcap``; reading goes through it too.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .record import Record
+from .record_mcap import SCENE_PREFIX, STAGE_TOPIC, read_mcap
+
+
+class ReplayError(Exception):
+    """A log that cannot be read, or a request that does not fit it; the message names the file."""
+
+
+class ReplayUsageError(ReplayError):
+    """A request that does not fit the log (unknown topic, non-series topic for CSV)."""
+
+
+@dataclass(frozen=True)
+class ChannelInfo:
+    topic: str
+    schema: str
+    count: int
+    start_s: float | None  # first/last simulation time on this topic (None if untimed)
+    end_s: float | None
+    names: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class StageInfo:
+    name: str
+    status: str  # "end" | "failed" | "running" (started, never finished: the run was killed)
+    wall_s: float | None
+
+
+@dataclass(frozen=True)
+class Message:
+    topic: str
+    schema: str
+    channel_metadata: dict
+    sequence: int
+    log_time_ns: int
+    data: bytes
+
+    def decoded(self) -> dict:
+        return json.loads(self.data)
+
+
+@dataclass
+class RunLog:
+    path: Path
+    complete: bool  # False: no summary/footer (killed run), the finished chunks were recovered
+    messages: list[Message]
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    attachments: dict[str, bytes] = field(default_factory=dict)
+    library: str = ""
+
+    def topics(self) -> list[str]:
+        return list(dict.fromkeys(m.topic for m in self.messages))
+
+    def on(self, topic: str) -> list[Message]:
+        return [m for m in self.messages if m.topic == topic]
+
+
+def read_run(path: str | Path) -> RunLog:
+    """Read every message of an msc MCAP log, in write order. Raises ReplayError naming the file."""
+    path = Path(path)
+    if path.is_dir():
+        raise ReplayError(f"{path}: is a folder; give the run's .mcap file (e.g. {path / 'run.mcap'})")
+    if not path.is_file():
+        raise ReplayError(f"{path}: no such file")
+    try:
+        raw = read_mcap(path)
+    except Exception as exc:  # noqa: BLE001  (any decoding problem is a corrupt file)
+        raise ReplayError(f"{path}: not a readable MCAP file ({exc.__class__.__name__}: {exc})") from None
+    messages = [Message(*m) for m in raw.messages]
+    messages.sort(key=lambda m: m.sequence)
+    return RunLog(path, raw.complete, messages, raw.metadata, raw.attachments, raw.library)
+
+
+def _time_s(body: dict) -> float | None:
+    t = body.get("time_s")
+    return None if t is None else float(t)
+
+
+def channels(run: RunLog) -> list[ChannelInfo]:
+    """One row per topic: schema, message count, simulation time range, channel names."""
+    out = []
+    for topic in run.topics():
+        msgs = run.on(topic)
+        times = [t for t in (_time_s(m.decoded()) for m in msgs) if t is not None]
+        names = msgs[0].channel_metadata.get("names")
+        out.append(
+            ChannelInfo(
+                topic,
+                msgs[0].schema,
+                len(msgs),
+                min(times) if times else None,
+                max(times) if times else None,
+                tuple(json.loads(names)) if names else None,
+            )
+        )
+    return out
+
+
+def stages(run: RunLog) -> list[StageInfo]:
+    """Stages in start order with how they ended (``running`` if the log stops inside one)."""
+    status: dict[str, StageInfo] = {}
+    for m in run.on(STAGE_TOPIC):
+        d = m.decoded()
+        if d["event"] == "start":
+            status[d["name"]] = StageInfo(d["name"], "running", None)
+        else:
+            status[d["name"]] = StageInfo(d["name"], d["event"], float(d["wall_s"]))
+    return list(status.values())
+
+
+def time_range(run: RunLog) -> tuple[float, float] | None:
+    """Simulation-time range over all timed messages, or None."""
+    rows = [c for c in channels(run) if c.start_s is not None]
+    if not rows:
+        return None
+    return min(c.start_s for c in rows), max(c.end_s for c in rows)
+
+
+def series_table(
+    run: RunLog, topic: str, start_s: float | None = None, end_s: float | None = None
+) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """A series topic as (column names, times (n,), values (n, k)), with start_s <= t <= end_s."""
+    topic = "/" + topic.strip("/")
+    msgs = run.on(topic)
+    if not msgs:
+        known = ", ".join(run.topics()) or "none"
+        raise ReplayUsageError(f"{run.path}: no topic {topic} (topics: {known})")
+    if msgs[0].schema != "msc.Series":
+        raise ReplayUsageError(f"{run.path}: topic {topic} is {msgs[0].schema}; only msc.Series topics export to CSV")
+    name_sets = {m.channel_metadata.get("names") for m in msgs}
+    if len(name_sets) > 1:
+        raise ReplayUsageError(f"{run.path}: topic {topic} holds series with different channel names")
+    times, rows = [], []
+    for m in msgs:
+        d = m.decoded()
+        t = float(d["time_s"])
+        if (start_s is not None and t < start_s) or (end_s is not None and t > end_s):
+            continue
+        times.append(t)
+        rows.append([d["value"]] if "value" in d else d["values"])
+    names_json = name_sets.pop()
+    leaf = topic.rsplit("/", 1)[-1]
+    width = len(rows[0]) if rows else (len(msgs[0].decoded().get("values", [0])))
+    if names_json:
+        names = [str(n) for n in json.loads(names_json)]
+    elif width == 1 and "value" in msgs[0].decoded():
+        names = [leaf]
+    else:
+        names = [f"{leaf}_{i}" for i in range(width)]
+    values = np.asarray(rows, dtype=float).reshape(len(rows), width)
+    return names, np.asarray(times, dtype=float), values
+
+
+def write_csv(path: str | Path, names: Sequence[str], times_s: np.ndarray, values: np.ndarray) -> None:
+    """``time_s,<names...>`` with exact (shortest round-trip) floats; written atomically."""
+    path = Path(path)
+    lines = [",".join(["time_s", *names])]
+    for t, row in zip(times_s.tolist(), values.tolist()):
+        lines.append(",".join(repr(x) for x in [t, *row]))
+    _atomic_write(path, ("\n".join(lines) + "\n").encode())
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _decode_png(b64: str) -> np.ndarray:
+    from PIL import Image
+
+    img = np.asarray(Image.open(io.BytesIO(base64.b64decode(b64))))
+    return np.ascontiguousarray(img[:, :, ::-1]) if img.ndim == 3 else img
+
+
+def records(run: RunLog) -> list[Record]:
+    """The recorder calls that produced the log, as ``MemoryRecorder`` records, in call order.
+
+    Arrays come back as float64 (points, lines, series) or uint8 (images); ``values`` dicts come back
+    as JSON (numpy arrays as lists). Derived ``/scene/*`` mirrors are skipped.
+    """
+    out: list[Record] = []
+    pending: dict[int, tuple] = {}  # channel key -> (times, values) of a series call being assembled
+    for m in run.messages:
+        if m.schema == "foxglove.SceneUpdate" and m.topic.startswith(SCENE_PREFIX + "/"):
+            continue
+        d = m.decoded()
+        path = m.topic[1:]
+        if m.schema == "msc.Series":
+            key = (m.topic, m.channel_metadata.get("names"))
+            if d["sample"] == 0:
+                names_json = m.channel_metadata.get("names")
+                rec = Record("series", path, [], extra={"times_s": [], "names": json.loads(names_json) if names_json else None})
+                out.append(rec)
+                pending[key] = rec
+            rec = pending[key]
+            rec.extra["times_s"].append(d["time_s"])
+            rec.data.append(d["value"] if "value" in d else d["values"])
+            if d["sample"] == d["count"] - 1:
+                rec.data = np.asarray(rec.data, dtype=float)
+                rec.extra["times_s"] = np.asarray(rec.extra["times_s"], dtype=float)
+                del pending[key]
+        elif m.schema == "msc.Points2D":
+            pts = np.asarray(d["points"], dtype=float).reshape(-1, 2)
+            out.append(Record("points", path, pts, d.get("time_s"), d.get("frame")))
+        elif m.schema == "msc.Lines2D":
+            strips = [np.asarray(s, dtype=float).reshape(-1, 2) for s in d["strips"]]
+            out.append(Record("lines", path, strips, d.get("time_s"), d.get("frame")))
+        elif m.schema == "foxglove.CompressedImage":
+            out.append(Record("image", path, _decode_png(d["data"]), None, d.get("frame")))
+        elif m.schema == "msc.Values":
+            out.append(Record("values", path, d["data"], d.get("time_s"), d.get("frame")))
+        elif m.schema == "foxglove.Log":
+            out.append(Record("text", path, d["message"], extra={"level": d.get("level_name", "info")}))
+        elif m.schema == "msc.Stage":
+            out.append(Record("stage", d["name"], d["event"], extra={"seconds": d["wall_s"]}))
+    for rec in pending.values():  # a series cut short by a crash: keep what was written
+        rec.data = np.asarray(rec.data, dtype=float)
+        rec.extra["times_s"] = np.asarray(rec.extra["times_s"], dtype=float)
+        rec.extra["truncated"] = True
+    return out
+
+
+def replay_into(run: RunLog, recorder) -> None:
+    """Re-log every record of ``run`` into ``recorder`` (stage events keep their wall seconds)."""
+    for r in records(run):
+        if r.kind == "series":
+            recorder.series(r.path, r.extra["times_s"], r.data, r.extra["names"])
+        elif r.kind == "points":
+            recorder.points(r.path, r.data, time_s=r.time_s, frame=r.frame)
+        elif r.kind == "lines":
+            recorder.lines(r.path, r.data, time_s=r.time_s, frame=r.frame)
+        elif r.kind == "image":
+            recorder.image(r.path, r.data, frame=r.frame)
+        elif r.kind == "values":
+            recorder.values(r.path, r.data, time_s=r.time_s, frame=r.frame)
+        elif r.kind == "text":
+            recorder.text(r.path, r.data, r.extra["level"])
+        elif r.kind == "stage":
+            event = getattr(recorder, "_stage_event", None)
+            if event is not None:
+                event(r.path, r.data, r.extra["seconds"])
+    if hasattr(recorder, "metadata"):
+        for name, data in run.metadata.items():
+            recorder.metadata(name, data)
+
+
+def to_rrd(run: RunLog, rrd_path: str | Path) -> Path:
+    """Convert a log to an .rrd (with the default blueprint); written to a temp file, then renamed."""
+    from .record_rerun import RerunRecorder
+
+    rrd_path = Path(rrd_path)
+    fd, tmp = tempfile.mkstemp(dir=rrd_path.parent, prefix=f".{rrd_path.name}.", suffix=".rrd")
+    os.close(fd)
+    rec = RerunRecorder(tmp, recording_id=run.metadata.get("msc.run", {}).get("run_id"))
+    try:
+        replay_into(run, rec)
+        rec.close()
+        os.replace(tmp, rrd_path)
+    except BaseException:
+        rec.close()
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return rrd_path
