@@ -1,14 +1,131 @@
-"""`msc control` (placeholder until its issue lands)."""
+"""`msc control PLAN.yaml --out RUN/`: inverse dynamics of a motion/shape plan, forward check, outputs."""
 
 from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
 
 import typer
 
 from .main import app
 
+EXIT_OK, EXIT_INPUT, EXIT_USAGE, EXIT_NUMERICAL = 0, 1, 2, 3
+
+
+class _Progress:
+    """One stderr line per stage, plus a percentage on stages that take longer than a second."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.start: dict[str, float] = {}
+        self.last = 0.0
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        if self.quiet:
+            return
+        now = time.perf_counter()
+        if fraction <= 0.0 and stage not in self.start:
+            self.start[stage] = now
+            return
+        t0 = self.start.get(stage, now)
+        if fraction >= 1.0:
+            print(f"  {stage:<10} done in {now - t0:8.3f} s", file=sys.stderr, flush=True)
+        elif now - t0 > 1.0 and now - self.last > 0.5:
+            self.last = now
+            print(f"  {stage:<10} {100 * fraction:5.1f} %", file=sys.stderr, flush=True)
+
+
+def _open_recorder(no_log: bool, out_dir: Path, plan_path: Path, inputs: dict):
+    from pipeline.record import NullRecorder
+
+    if no_log:
+        return NullRecorder()
+    try:
+        from pipeline.record_files import open_recorders
+    except ImportError:
+        return NullRecorder()
+    return open_recorders(out_dir, plan_path, [Path(p) for p in inputs.values()])
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
 
 @app.command("control")
-def control() -> None:
-    """Not available yet in this build."""
-    typer.echo("msc control is not available in this build yet", err=True)
-    raise typer.Exit(2)
+def control(
+    plan_path: Annotated[Path, typer.Argument(metavar="PLAN.yaml", help="The motion/shape plan (see docs/control.md).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Run folder for summary.json, timeseries.npz, CSVs, plots.")],
+    no_log: Annotated[bool, typer.Option("--no-log", help="Write no rerun/mcap logs.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress and no summary table.")] = False,
+) -> None:
+    """Solve the inverse dynamics of a plan (actuation forces for a prescribed motion and shape),
+    check it by a forward simulation, and write the results into a run folder.
+
+    Example: msc control examples/paper/example2.yaml --out runs/example2
+
+    Exit codes: 0 ok, 1 invalid input (plan, shapes file), 2 usage, 3 numerical failure.
+    """
+    from contextlib import nullcontext
+
+    from pipeline.ancf import ConvergenceError
+    from pipeline.plan import PlanError, load_plan, plan_inputs
+    from pipeline.run import run_plan
+
+    try:
+        plan = load_plan(plan_path)
+    except PlanError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(EXIT_INPUT) from None
+    progress = _Progress(quiet)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        typer.echo(f"error: cannot create the run folder {out}: {exc.strerror or exc}", err=True)
+        raise typer.Exit(EXIT_INPUT) from None
+    recorder = None
+    try:
+        recorder = _open_recorder(no_log, out, plan_path, plan_inputs(plan))
+        context = recorder if hasattr(recorder, "__enter__") else nullcontext(recorder)
+        with context as rec:
+            result = run_plan(plan, out, rec if rec is not None else recorder, progress)
+    except ConvergenceError as exc:
+        typer.echo(f"error: numerical failure: {exc}", err=True)
+        raise typer.Exit(EXIT_NUMERICAL) from None
+    except (ValueError, FileNotFoundError) as exc:
+        typer.echo(f"error: {plan_path}: {exc}", err=True)
+        raise typer.Exit(EXIT_INPUT) from None
+    except FloatingPointError as exc:
+        typer.echo(f"error: numerical failure: {exc}", err=True)
+        raise typer.Exit(EXIT_NUMERICAL) from None
+    finally:
+        if recorder is not None and hasattr(recorder, "close"):
+            recorder.close()
+    if quiet:
+        return
+    s = result.summary
+    rows = [
+        ("degrees of freedom", s["n_dof"]),
+        ("driving constraints", s["n_constraints"]),
+        ("fully constrained", s["fully_constrained"]),
+        ("samples", s["n_samples"]),
+        ("constraint residual", s["constraint_residual"]),
+        ("max tracking error (m)", s["max_tracking_error_m"]),
+        ("max gradient error (-)", s["max_gradient_error"]),
+        ("max |Q_ca| position dofs (N)", s["max_actuation_position_dof_n"]),
+        ("max |Q_ca| gradient dofs (N m)", s["max_actuation_gradient_dof_n_m"]),
+    ]
+    if "max_pressure_pa" in s:
+        rows.append(("max pressure (Pa)", s["max_pressure_pa"]))
+    rows += [(f"time {k} (s)", v) for k, v in s["stage_seconds"].items()]
+    width = max(len(k) for k, _ in rows)
+    typer.echo(f"msc control {plan_path} -> {out}")
+    for k, v in rows:
+        typer.echo(f"  {k:<{width}}  {_fmt(v)}")

@@ -1,0 +1,19 @@
+# Paper Example 2 (Sect. 9.2): straight cantilever bent to a quarter circle (R1 = 0.25 m) in T = 10 ms,
+# positions and position gradients of nodes 2-9 prescribed (Eq. 33): fully constrained inverse dynamics.
+body:
+  length_m: 0.5
+  height_m: 0.2
+  width_m: 0.015
+  elements: 8
+  material: {youngs_modulus_pa: 1.2e6, poissons_ratio: 0.495, density_kg_m3: 1130, viscosity_pa_s: 3.0e4,
+             law: plane_stress, poisson_split: true}
+  gravity: true
+reference: straight
+supports: {clamped: [1]}
+motion:
+  duration_s: 0.01
+  quarter_circle: {radius_m: 0.25, gradients: follow}
+  profile: paper_quadratic
+constraints: positions_and_gradients
+output: {sample_interval_s: 1.0e-5}
+solver: {time_step_s: 1.0e-4, rho_inf: 0.5, forward_check: true}

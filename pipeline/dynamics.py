@@ -1,0 +1,570 @@
+"""Inverse dynamics with rheonomic constraints (paper Eq. 5-7, 19) and the forward check.
+
+Notation (ancf-reference.md section 7): M q'' = Q_e(q, q') - C_q^T lambda, Q_e = Q_k + Q_v + Q_g.
+The supports C_m (multipliers lambda_m) and the driving constraints C_s = q[c] - f(t)
+(multipliers lambda_s) are coordinate constraints, so C_q is a selection and Q_d = f''.
+
+* Fully constrained (n_c + n_m = n_dof): q, q', q'' are f, f', f''; lambda = Q_e - M q'' (the first
+  block row of Eq. 7 with C_q = I), for every time sample in a few batched array calls.
+* Partially constrained: coordinate partitioning q = [q_d; q_i] with q_d = f(t) (and the supports),
+  M_ii q_i'' = Q_i(q, q') - M_id f''(t), integrated by generalized-alpha (Arnold & Bruls form) with
+  a modified Newton method (the Newton matrix is kept across steps while it converges fast);
+  the output samples between steps come from quintic Hermite interpolation of (q_i, q_i', q_i'').
+  Then lambda_d = Q_d - M_dd f'' - M_di q_i'' at every output time, batched.
+
+Actuation: Q_ca = -C_sq^T lambda_s (the generalized force that must be applied: M q'' = Q_e + Q_ca);
+Q_sd = B_di^T Q_ca (Eq. 19) are its components on the non-support dofs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+
+from .ancf import ConvergenceError, GeneralizedAlpha, integrate
+from .ancf.forces import BeamModel, damping_matrix, damping_stiffness, elastic_tangent
+from .artifacts import ActuationForces
+from .record import NULL_RECORDER
+from .trajectory import Constraints
+
+#: Element-samples per batched force evaluation: small enough to stay in cache (8 elements x 128
+#: samples is ~2.5x faster than x 1024 here).
+CHUNK_ELEMENT_SAMPLES = 1024
+
+
+@dataclass(frozen=True)
+class InverseOptions:
+    """time_step_s: step of the partially constrained integration and the forward check."""
+
+    time_step_s: float = 1e-4
+    rho_inf: float = 0.5
+    newton_tolerance: float = 1e-10
+    max_iterations: int = 30
+    damping: bool = True
+
+
+# --- compiled kernels (optional: numba) -----------------------------------------------------------
+# The same integrals as BatchedForces' numpy path, as loops over samples, elements and quadrature
+# points (element dofs are the contiguous block 6e .. 6e+11, so no gather is needed).
+try:  # pragma: no cover - exercised when numba is installed
+    from numba import njit as _njit
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover
+    HAVE_NUMBA = False
+
+if HAVE_NUMBA:
+
+    from numba import prange as _prange
+
+    def _elastic_kernel_py(q, grad, dV, D, out):  # q, out: (n_t, n_dof); grad (e, nq, 6, 2); dV (e, nq)
+        n_t = q.shape[0]
+        n_el, n_q = dV.shape
+        for t in _prange(n_t):
+            for e in range(n_el):
+                b = 6 * e
+                for p in range(n_q):
+                    F11 = F12 = F21 = F22 = 0.0
+                    for k in range(6):
+                        g0, g1 = grad[e, p, k, 0], grad[e, p, k, 1]
+                        x, y = q[t, b + 2 * k], q[t, b + 2 * k + 1]
+                        F11 += x * g0
+                        F12 += x * g1
+                        F21 += y * g0
+                        F22 += y * g1
+                    E11 = 0.5 * (F11 * F11 + F21 * F21 - 1.0)
+                    E22 = 0.5 * (F12 * F12 + F22 * F22 - 1.0)
+                    G12 = F11 * F12 + F21 * F22
+                    S11 = D[0, 0] * E11 + D[0, 1] * E22 + D[0, 2] * G12
+                    S22 = D[1, 0] * E11 + D[1, 1] * E22 + D[1, 2] * G12
+                    S12 = D[2, 0] * E11 + D[2, 1] * E22 + D[2, 2] * G12
+                    w = dV[e, p]
+                    P11 = w * (F11 * S11 + F12 * S12)
+                    P12 = w * (F11 * S12 + F12 * S22)
+                    P21 = w * (F21 * S11 + F22 * S12)
+                    P22 = w * (F21 * S12 + F22 * S22)
+                    for k in range(6):
+                        g0, g1 = grad[e, p, k, 0], grad[e, p, k, 1]
+                        out[t, b + 2 * k] -= P11 * g0 + P12 * g1
+                        out[t, b + 2 * k + 1] -= P21 * g0 + P22 * g1
+
+    def _damping_kernel_py(q, qd, grad, dV, mu, lam, out):
+        n_t = q.shape[0]
+        n_el, n_q = dV.shape
+        for t in _prange(n_t):
+            for e in range(n_el):
+                b = 6 * e
+                for p in range(n_q):
+                    F11 = F12 = F21 = F22 = 0.0
+                    D11 = D12 = D21 = D22 = 0.0
+                    for k in range(6):
+                        g0, g1 = grad[e, p, k, 0], grad[e, p, k, 1]
+                        x, y = q[t, b + 2 * k], q[t, b + 2 * k + 1]
+                        u, v = qd[t, b + 2 * k], qd[t, b + 2 * k + 1]
+                        F11 += x * g0
+                        F12 += x * g1
+                        F21 += y * g0
+                        F22 += y * g1
+                        D11 += u * g0
+                        D12 += u * g1
+                        D21 += v * g0
+                        D22 += v * g1
+                    C11 = F11 * F11 + F21 * F21
+                    C22 = F12 * F12 + F22 * F22
+                    C12 = F11 * F12 + F21 * F22
+                    detC = C11 * C22 - C12 * C12
+                    I11, I22, I12 = C22 / detC, C11 / detC, -C12 / detC
+                    J = F11 * F22 - F12 * F21
+                    A11 = F11 * D11 + F21 * D21
+                    A22 = F12 * D12 + F22 * D22
+                    A12 = 0.5 * (F11 * D12 + F21 * D22 + F12 * D11 + F22 * D21)
+                    B11 = I11 * A11 + I12 * A12
+                    B12 = I11 * A12 + I12 * A22
+                    B21 = I12 * A11 + I22 * A12
+                    B22 = I12 * A12 + I22 * A22
+                    S11 = 2.0 * mu * (B11 * I11 + B12 * I12)
+                    S22 = 2.0 * mu * (B21 * I12 + B22 * I22)
+                    S12 = 2.0 * mu * (B11 * I12 + B12 * I22)
+                    if lam != 0.0:
+                        tr = B11 + B22
+                        S11 += lam * tr * I11
+                        S22 += lam * tr * I22
+                        S12 += lam * tr * I12
+                    w = dV[e, p] * J
+                    P11 = w * (F11 * S11 + F12 * S12)
+                    P12 = w * (F11 * S12 + F12 * S22)
+                    P21 = w * (F21 * S11 + F22 * S12)
+                    P22 = w * (F21 * S12 + F22 * S22)
+                    for k in range(6):
+                        g0, g1 = grad[e, p, k, 0], grad[e, p, k, 1]
+                        out[t, b + 2 * k] -= P11 * g0 + P12 * g1
+                        out[t, b + 2 * k + 1] -= P21 * g0 + P22 * g1
+
+    # serial versions for single configurations (time stepping), threaded ones over time samples
+    _elastic_serial = _njit(cache=True)(_elastic_kernel_py)
+    _damping_serial = _njit(cache=True)(_damping_kernel_py)
+    _elastic_parallel = _njit(cache=True, parallel=True)(_elastic_kernel_py)
+    _damping_parallel = _njit(cache=True, parallel=True)(_damping_kernel_py)
+
+
+# --- batched forces (fast path) -------------------------------------------------------------------
+class BatchedForces:
+    """Q_k + Q_v + Q_g for many configurations at once: the same integrals as pipeline.ancf.forces.
+
+    The kernels there are general einsums; over thousands of time samples the element loop is
+    better done as one matrix product per element: F = e @ G and Q = P @ W, with G (e, 12, n_q*4)
+    holding the reference gradients g_k and W = -dV G^T. Checked against the kernels in the tests.
+    """
+
+    def __init__(self, model: BeamModel):
+        self.model = model
+        mesh = model.mesh
+        self.element_dofs = mesh.element_dofs
+        self.parts = [(np.asarray(D), *self._operators(quad)) for D, quad in model.elastic_parts]
+        self.raw_parts = [(np.ascontiguousarray(D, dtype=float), np.ascontiguousarray(quad.grad), np.ascontiguousarray(quad.dV))
+                          for D, quad in model.elastic_parts]
+        self.raw_full = (np.ascontiguousarray(model.full.grad), np.ascontiguousarray(model.full.dV))
+        self.damping_ops = self._operators(model.full)
+        self.mu = model.material.viscosity_pa_s
+        self.lam = model.material.bulk_viscosity_pa_s
+
+    @staticmethod
+    def _operators(quad):
+        g = quad.grad  # (e, q, 6, 2)
+        n_el, n_q = g.shape[:2]
+        G = np.zeros((n_el, 6, 2, n_q, 2, 2))
+        for i in range(2):
+            G[:, :, i, :, i, :] = np.transpose(g, (0, 2, 1, 3))  # [e, k, q, J]
+        G = G.reshape(n_el, 12, n_q * 4)
+        W = -np.swapaxes(G, 1, 2) * np.repeat(quad.dV, 4, axis=1)[:, :, None]
+        return G, W, n_q
+
+    def _deformation(self, e_vec, G, n_q):
+        F = np.matmul(e_vec, G).reshape(e_vec.shape[0], e_vec.shape[1], n_q, 4)
+        return F[..., 0], F[..., 1], F[..., 2], F[..., 3]  # F11, F12, F21, F22 (F_iJ, flat i*2+J)
+
+    def _force(self, F, S11, S22, S12, W):
+        F11, F12, F21, F22 = F
+        P = np.stack([F11 * S11 + F12 * S12, F11 * S12 + F12 * S22, F21 * S11 + F22 * S12, F21 * S12 + F22 * S22], -1)
+        return np.matmul(P.reshape(P.shape[0], P.shape[1], -1), W)  # (e, t, 12)
+
+    def element_forces(self, e_vec: NDArray, edot_vec: NDArray | None) -> NDArray:
+        """(e, t, 12) element coordinates (and velocities) -> (e, t, 12) Q_k (+ Q_v)."""
+        out = 0.0
+        for D, G, W, n_q in self.parts:
+            F = self._deformation(e_vec, G, n_q)
+            F11, F12, F21, F22 = F
+            E11 = 0.5 * (F11 * F11 + F21 * F21 - 1.0)
+            E22 = 0.5 * (F12 * F12 + F22 * F22 - 1.0)
+            G12 = F11 * F12 + F21 * F22  # 2 E12
+            S11 = D[0, 0] * E11 + D[0, 1] * E22 + D[0, 2] * G12
+            S22 = D[1, 0] * E11 + D[1, 1] * E22 + D[1, 2] * G12
+            S12 = D[2, 0] * E11 + D[2, 1] * E22 + D[2, 2] * G12
+            out = out + self._force(F, S11, S22, S12, W)
+        if edot_vec is not None and (self.mu or self.lam):
+            G, W, n_q = self.damping_ops
+            F = self._deformation(e_vec, G, n_q)
+            Fd = self._deformation(edot_vec, G, n_q)
+            F11, F12, F21, F22 = F
+            D11, D12, D21, D22 = Fd
+            C11, C22, C12 = F11 * F11 + F21 * F21, F12 * F12 + F22 * F22, F11 * F12 + F21 * F22
+            detC = C11 * C22 - C12 * C12
+            I11, I22, I12 = C22 / detC, C11 / detC, -C12 / detC  # C^-1
+            J = F11 * F22 - F12 * F21
+            # Edot = sym(F^T Fdot)
+            A11 = F11 * D11 + F21 * D21
+            A22 = F12 * D12 + F22 * D22
+            A12 = 0.5 * (F11 * D12 + F21 * D22 + F12 * D11 + F22 * D21)
+            # B = C^-1 Edot, then C^-1 Edot C^-1
+            B11, B12 = I11 * A11 + I12 * A12, I11 * A12 + I12 * A22
+            B21, B22 = I12 * A11 + I22 * A12, I12 * A12 + I22 * A22
+            K11 = B11 * I11 + B12 * I12
+            K22 = B21 * I12 + B22 * I22
+            K12 = B11 * I12 + B12 * I22
+            S11, S22, S12 = 2.0 * self.mu * K11, 2.0 * self.mu * K22, 2.0 * self.mu * K12
+            if self.lam:
+                tr = B11 + B22
+                S11, S22, S12 = S11 + self.lam * tr * I11, S22 + self.lam * tr * I22, S12 + self.lam * tr * I12
+            out = out + self._force(F, J * S11, J * S22, J * S12, W)
+        return out
+
+    def __call__(self, q: NDArray, qdot: NDArray | None = None, chunk: int | None = None,
+                 compiled: bool | None = None) -> NDArray:
+        """Q_e = Q_k + Q_v + Q_g at configurations (n_t, n_dof) -> (n_t, n_dof).
+
+        compiled: use the numba kernels (default: when numba is installed), else the numpy path.
+        """
+        if compiled is None:
+            compiled = HAVE_NUMBA
+        if compiled:
+            q2 = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
+            out = np.zeros(q2.shape)
+            threaded = q2.shape[0] >= 64
+            elastic, damping = (_elastic_parallel, _damping_parallel) if threaded else (_elastic_serial, _damping_serial)
+            for D, grad, dV in self.raw_parts:
+                elastic(q2, grad, dV, D, out)
+            if qdot is not None and (self.mu or self.lam):
+                qd2 = np.ascontiguousarray(np.atleast_2d(qdot), dtype=float)
+                damping(q2, qd2, *self.raw_full, float(self.mu), float(self.lam), out)
+            return out + self.model.gravity_force
+        q = np.atleast_2d(q)
+        n_t, n_dof = q.shape
+        mesh = self.model.mesh
+        chunk = chunk or max(4, CHUNK_ELEMENT_SAMPLES // mesh.n_elements)
+        out = np.empty((n_t, n_dof))
+        for start in range(0, n_t, chunk):
+            sl = slice(start, min(n_t, start + chunk))
+            e_vec = np.ascontiguousarray(np.swapaxes(q[sl][:, self.element_dofs], 0, 1))
+            ed = None if qdot is None else np.ascontiguousarray(np.swapaxes(np.atleast_2d(qdot)[sl][:, self.element_dofs], 0, 1))
+            Q_el = self.element_forces(e_vec, ed)  # (e, t, 12)
+            nodal = np.zeros((sl.stop - sl.start, mesh.n_nodes, 6))
+            nodal[:, :-1] += np.swapaxes(Q_el[..., :6], 0, 1)
+            nodal[:, 1:] += np.swapaxes(Q_el[..., 6:], 0, 1)
+            out[sl] = nodal.reshape(-1, n_dof)
+        return out + self.model.gravity_force
+
+
+# --- shared helpers -------------------------------------------------------------------------------
+def _complement(n_dof: int, *taken: NDArray) -> NDArray:
+    mask = np.ones(n_dof, dtype=bool)
+    for t in taken:
+        mask[np.asarray(t, dtype=int)] = False
+    return np.flatnonzero(mask)
+
+
+def prescribed_state(constraints: Constraints, times_s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """q, q', q'' (n_t, n_dof) with the constrained dofs from f and the rest at the initial state."""
+    f, fd, fdd = constraints.evaluate(times_s)
+    n_t = len(times_s)
+    q = np.repeat(np.asarray(constraints.initial_q)[None, :], n_t, axis=0)
+    qd = np.zeros_like(q)
+    qdd = np.zeros_like(q)
+    c = constraints.dofs
+    q[:, c], qd[:, c], qdd[:, c] = f, fd, fdd
+    return q, qd, qdd
+
+
+def _hermite5(t0, t1, y0, v0, a0, y1, v1, a1, t):
+    """Quintic Hermite interpolation on [t0, t1] (arrays (n, m)), value and two derivatives."""
+    h = (t1 - t0)[:, None]
+    s = ((t - t0) / (t1 - t0))[:, None]
+    s2, s3, s4, s5 = s * s, s**3, s**4, s**5
+    H0 = 1 - 10 * s3 + 15 * s4 - 6 * s5
+    H1 = s - 6 * s3 + 8 * s4 - 3 * s5
+    H2 = 0.5 * (s2 - 3 * s3 + 3 * s4 - s5)
+    H5 = 10 * s3 - 15 * s4 + 6 * s5
+    H4 = -4 * s3 + 7 * s4 - 3 * s5
+    H3 = 0.5 * (s3 - 2 * s4 + s5)
+    dH0 = (-30 * s2 + 60 * s3 - 30 * s4) / h
+    dH1 = (1 - 18 * s2 + 32 * s3 - 15 * s4)
+    dH2 = 0.5 * (2 * s - 9 * s2 + 12 * s3 - 5 * s4) * h
+    dH5 = -dH0
+    dH4 = (-12 * s2 + 28 * s3 - 15 * s4)
+    dH3 = 0.5 * (3 * s2 - 8 * s3 + 5 * s4) * h
+    ddH0 = (-60 * s + 180 * s2 - 120 * s3) / h**2
+    ddH1 = (-36 * s + 96 * s2 - 60 * s3) / h
+    ddH2 = 0.5 * (2 - 18 * s + 36 * s2 - 20 * s3)
+    ddH5 = -ddH0
+    ddH4 = (-24 * s + 84 * s2 - 60 * s3) / h
+    ddH3 = 0.5 * (6 * s - 24 * s2 + 20 * s3)
+    y = H0 * y0 + H1 * h * v0 + H2 * h * h * a0 + H5 * y1 + H4 * h * v1 + H3 * h * h * a1
+    v = dH0 * y0 + dH1 * v0 + dH2 * a0 + dH5 * y1 + dH4 * v1 + dH3 * a1
+    a = ddH0 * y0 + ddH1 * v0 + ddH2 * a0 + ddH5 * y1 + ddH4 * v1 + ddH3 * a1
+    return y, v, a
+
+
+# --- partially constrained: reduced generalized-alpha ---------------------------------------------
+@dataclass(frozen=True)
+class ReducedSolution:
+    t: NDArray  # (n_steps+1,)
+    q: NDArray  # (n_steps+1, n_dof) full coordinates
+    qdot: NDArray
+    qddot: NDArray
+    newton_iterations: int
+    matrix_updates: int
+
+
+def integrate_reduced(
+    model: BeamModel,
+    constraints: Constraints,
+    support_dofs: NDArray,
+    t_end: float,
+    options: InverseOptions,
+    forces: BatchedForces | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> ReducedSolution:
+    """Integrate M_ii q_i'' = Q_i - M_id f'' (coordinate partitioning) on a uniform grid."""
+    forces = forces or BatchedForces(model)
+    n_dof = model.n_dof
+    c = constraints.dofs
+    free = _complement(n_dof, c, support_dofs)
+    n_steps = max(1, int(np.ceil(t_end / options.time_step_s - 1e-9)))
+    dt = t_end / n_steps
+    grid = np.arange(n_steps + 1) * dt
+    M = model.mass_matrix
+    M_ii = M[np.ix_(free, free)]
+    M_ic = M[np.ix_(free, c)]
+    scheme = GeneralizedAlpha(options.rho_inf)
+    am, af, gam, beta = scheme.alpha_m, scheme.alpha_f, scheme.gamma, scheme.beta
+    dq_da = dt * dt * beta * (1.0 - af) / (1.0 - am)
+    dv_da = dt * gam * (1.0 - af) / (1.0 - am)
+    f_all, fd_all, fdd_all = constraints.evaluate(grid)
+
+    q_full = np.array(constraints.initial_q, dtype=float)
+    qd_full = np.zeros(n_dof)
+    qd_full[c] = fd_all[0]
+    x, v = q_full[free].copy(), np.zeros(len(free))
+
+    def residual(k, x_, v_, acc_):
+        q_full[c], qd_full[c] = f_all[k], fd_all[k]
+        q_full[free], qd_full[free] = x_, v_
+        Q = forces(q_full[None], qd_full[None] if options.damping else None)[0]
+        return M_ii @ acc_ + M_ic @ fdd_all[k] - Q[free]
+
+    def newton_matrix():
+        K = np.asarray(elastic_tangent(model, q_full, sparse=False))
+        A = M_ii + dq_da * K[np.ix_(free, free)]
+        if options.damping:
+            Ks = np.asarray(damping_stiffness(model, q_full, qd_full, sparse=False))
+            Cd = np.asarray(damping_matrix(model, q_full, sparse=False))
+            A = A + dq_da * Ks[np.ix_(free, free)] + dv_da * Cd[np.ix_(free, free)]
+        return sla.lu_factor(A, check_finite=False)
+
+    acc = np.linalg.solve(M_ii, -residual(0, x, v, np.zeros(len(free))))
+    a = acc.copy()
+    X, V, A_ = [x.copy()], [v.copy()], [acc.copy()]
+    lu, updates, total = None, 0, 0
+    scale = max(1.0, np.linalg.norm(x))
+    for k in range(1, n_steps + 1):
+        acc_new = acc.copy()
+        converged, fresh, prev = False, False, np.inf
+        for it in range(options.max_iterations):
+            a_new = ((1.0 - af) * acc_new + af * acc - am * a) / (1.0 - am)
+            x_new = x + dt * v + dt * dt * ((0.5 - beta) * a + beta * a_new)
+            v_new = v + dt * ((1.0 - gam) * a + gam * a_new)
+            r = residual(k, x_new, v_new, acc_new)
+            if lu is None:
+                lu, fresh, updates = newton_matrix(), True, updates + 1
+            da = -sla.lu_solve(lu, r, check_finite=False)
+            step = np.linalg.norm(da) * dq_da
+            total += 1
+            if not fresh and it >= 2 and step > 0.5 * prev:
+                lu, fresh, updates = newton_matrix(), True, updates + 1  # slow contraction: refresh
+                da = -sla.lu_solve(lu, r, check_finite=False)
+                step = np.linalg.norm(da) * dq_da
+            acc_new = acc_new + da
+            prev = step
+            if step <= options.newton_tolerance * scale:
+                converged = True
+                break
+        if not converged:
+            raise ConvergenceError(
+                f"partially constrained step at t = {grid[k]:.6g} s did not converge in {options.max_iterations} "
+                "Newton iterations; reduce solver.time_step_s"
+            )
+        a_new = ((1.0 - af) * acc_new + af * acc - am * a) / (1.0 - am)
+        x = x + dt * v + dt * dt * ((0.5 - beta) * a + beta * a_new)
+        v = v + dt * ((1.0 - gam) * a + gam * a_new)
+        acc, a = acc_new, a_new
+        X.append(x.copy()), V.append(v.copy()), A_.append(acc.copy())
+        if progress is not None:
+            progress(grid[k])
+    q, qd, qdd = prescribed_state(constraints, grid)
+    q[:, free], qd[:, free], qdd[:, free] = np.array(X), np.array(V), np.array(A_)
+    return ReducedSolution(grid, q, qd, qdd, total, updates)
+
+
+def _resample(sol: ReducedSolution, constraints: Constraints, free: NDArray, times_s: NDArray):
+    """Full state at output times: prescribed dofs exact, free dofs by quintic Hermite between steps."""
+    q, qd, qdd = prescribed_state(constraints, times_s)
+    t = sol.t
+    k = np.clip(np.searchsorted(t, times_s, side="right") - 1, 0, len(t) - 2)
+    on_grid = np.abs(t[k] - times_s) <= 1e-12 * max(1.0, t[-1])
+    y, v, a = _hermite5(
+        t[k], t[k + 1], sol.q[k][:, free], sol.qdot[k][:, free], sol.qddot[k][:, free],
+        sol.q[k + 1][:, free], sol.qdot[k + 1][:, free], sol.qddot[k + 1][:, free], times_s,
+    )
+    y[on_grid], v[on_grid], a[on_grid] = sol.q[k[on_grid]][:, free], sol.qdot[k[on_grid]][:, free], sol.qddot[k[on_grid]][:, free]
+    q[:, free], qd[:, free], qdd[:, free] = y, v, a
+    return q, qd, qdd
+
+
+# --- the inverse solve ----------------------------------------------------------------------------
+def inverse_dynamics(
+    model: BeamModel,
+    constraints: Constraints,
+    support_dofs: NDArray,
+    times_s: NDArray,
+    options: InverseOptions = InverseOptions(),
+    recorder=NULL_RECORDER,
+    progress: Callable[[float], None] | None = None,
+) -> ActuationForces:
+    """Multipliers and actuation forces of the driving constraints at the output times (n_t,)."""
+    times_s = np.asarray(times_s, dtype=float)
+    support_dofs = np.asarray(support_dofs, dtype=int)
+    n_dof = model.n_dof
+    c = constraints.dofs
+    if np.intersect1d(c, support_dofs).size:
+        raise ValueError("driving constraints and supports overlap; drop the support dofs from the constraints")
+    free = _complement(n_dof, c, support_dofs)
+    fully = free.size == 0
+    forces = BatchedForces(model)
+    if fully:
+        q, qd, qdd = prescribed_state(constraints, times_s)
+    else:
+        sol = integrate_reduced(model, constraints, support_dofs, float(times_s[-1]), options, forces, progress)
+        q, qd, qdd = _resample(sol, constraints, free, times_s)
+        recorder.values("inverse/integration", {
+            "steps": len(sol.t) - 1, "time_step_s": float(sol.t[1] - sol.t[0]),
+            "newton_iterations": sol.newton_iterations, "newton_matrix_updates": sol.matrix_updates,
+        })
+    # First block row of Eq. 7: C_q^T lambda = Q_e - M q'' (C_q = selection).
+    lam = forces(q, qd if options.damping else None) - qdd @ model.mass_matrix  # M symmetric
+    actuation = np.zeros((len(times_s), n_dof))
+    actuation[:, c] = -lam[:, c]
+    residual = float(np.max(np.abs(constraints.residual(times_s, q)))) if c.size else 0.0
+    return ActuationForces(
+        times_s=times_s, q=q, qdot=qd, qddot=qdd, constrained_dofs=c, support_dofs=support_dofs,
+        multipliers=lam[:, c], support_reactions=lam[:, support_dofs], actuation=actuation,
+        fully_constrained=fully, constraint_residual=residual,
+    )
+
+
+def constraint_violations(actuation: ActuationForces, constraints: Constraints) -> dict[str, float]:
+    """Max |C|, |C'|, |C''| over the run (zero by construction for coordinate constraints)."""
+    f, fd, fdd = constraints.evaluate(actuation.times_s)
+    c = constraints.dofs
+    if c.size == 0:
+        return {"position": 0.0, "velocity": 0.0, "acceleration": 0.0}
+    return {
+        "position": float(np.max(np.abs(actuation.q[:, c] - f))),
+        "velocity": float(np.max(np.abs(actuation.qdot[:, c] - fd))),
+        "acceleration": float(np.max(np.abs(actuation.qddot[:, c] - fdd))),
+    }
+
+
+def free_equation_residual(model: BeamModel, actuation: ActuationForces, damping: bool = True) -> float:
+    """Relative residual of M_ii q_i'' = Q_i - M_id f'' at the output samples (0 if fully constrained)."""
+    free = _complement(model.n_dof, actuation.constrained_dofs, actuation.support_dofs)
+    if free.size == 0:
+        return 0.0
+    Q = BatchedForces(model)(actuation.q, actuation.qdot if damping else None)
+    r = (actuation.qddot @ model.mass_matrix - Q)[:, free]
+    scale = np.max(np.abs((actuation.qddot @ model.mass_matrix)[:, free])) + np.max(np.abs(Q[:, free])) + 1e-30
+    return float(np.max(np.abs(r)) / scale)
+
+
+def generalized_free_forces(actuation: ActuationForces) -> NDArray:
+    """Q_sd = B_di^T Q_ca (Eq. 19): the actuation on the non-support dofs, (n_t, n_dof - n_m)."""
+    free = _complement(actuation.q.shape[1], actuation.support_dofs)
+    return actuation.actuation[:, free]
+
+
+# --- forward check --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TrackingReport:
+    """Forward simulation with only the supports and Q_ca(t) applied, compared with the inverse one.
+
+    times_s: (n_t,) the forward step times; q: (n_t, n_dof) forward coordinates; position_error_m:
+    (n_t, n_nodes) |r_fwd - r_inv| at the nodes; gradient_error: (n_t, n_nodes) max of |r_x| and
+    |r_y| differences (dimensionless).
+    """
+
+    times_s: NDArray
+    q: NDArray
+    q_inverse: NDArray
+    position_error_m: NDArray
+    gradient_error: NDArray
+    max_tracking_error_m: float
+    max_gradient_error: float
+    newton_iterations: int
+
+
+def _interp_rows(times: NDArray, values: NDArray, t: float) -> NDArray:
+    k = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2))
+    w = (t - times[k]) / (times[k + 1] - times[k])
+    return (1.0 - w) * values[k] + w * values[k + 1]
+
+
+def forward_check(
+    model: BeamModel,
+    actuation: ActuationForces,
+    support_dofs: NDArray,
+    options: InverseOptions = InverseOptions(),
+    recorder=NULL_RECORDER,
+    progress: Callable[[float], None] | None = None,
+) -> TrackingReport:
+    """Integrate M q'' = Q_e + Q_ca(t) from the inverse solution's initial state (pipeline.ancf.integrate).
+
+    Q_ca(t) is interpolated linearly between the inverse output samples (exact on them: use a
+    forward step that is a multiple of the output sample interval).
+    """
+    t_in = actuation.times_s
+    t_end = float(t_in[-1])
+    n_steps = max(1, int(np.ceil(t_end / options.time_step_s - 1e-9)))
+    dt = t_end / n_steps
+    Q_ca = actuation.actuation
+
+    def force_fn(t, q, qdot):
+        return _interp_rows(t_in, Q_ca, t), None
+
+    sol = integrate(
+        model, actuation.q[0], actuation.qdot[0], t_end, dt, support_dofs, force_fn=force_fn,
+        damping=options.damping, gravity=True, scheme=GeneralizedAlpha(options.rho_inf), progress=progress,
+        tol=options.newton_tolerance,
+    )
+    q_inv = np.array([_interp_rows(t_in, actuation.q, t) for t in sol.t])
+    n_nodes = model.mesh.n_nodes
+    d = (sol.q - q_inv).reshape(len(sol.t), n_nodes, 6)
+    pos = np.linalg.norm(d[..., 0:2], axis=-1)
+    grad = np.maximum(np.linalg.norm(d[..., 2:4], axis=-1), np.linalg.norm(d[..., 4:6], axis=-1))
+    report = TrackingReport(
+        times_s=sol.t, q=sol.q, q_inverse=q_inv, position_error_m=pos, gradient_error=grad,
+        max_tracking_error_m=float(pos.max()), max_gradient_error=float(grad.max()),
+        newton_iterations=sol.newton_iterations,
+    )
+    return report

@@ -1,0 +1,271 @@
+"""Run the stages a plan names and write the results into a run folder (`msc control`).
+
+Stages: model, trajectory, inverse, forward (if solver.forward_check), pressure (if the plan has a
+pressure section), outputs. ``progress(stage, fraction)`` is called on long stages.
+Files (all written atomically): summary.json, timeseries.npz, actuation.csv, nodes.csv, *.png.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .ancf import Material, build_model, position_at
+from .artifacts import ActuationForces
+from .dynamics import (
+    InverseOptions,
+    TrackingReport,
+    constraint_violations,
+    forward_check,
+    free_equation_residual,
+    inverse_dynamics,
+)
+from .plan import Plan
+from .record import NULL_RECORDER
+from .trajectory import COMPONENT_NAMES, build_constraints, build_mesh, support_dofs_of
+
+Progress = Callable[[str, float], None]
+
+UNITS = {
+    "time": "s", "position": "m", "gradient": "dimensionless (dr/dx)", "force_position_dof": "N",
+    "force_gradient_dof": "N m", "pressure": "Pa", "stage_seconds": "s",
+}
+FORCE_UNITS = ("N", "N", "N_m", "N_m", "N_m", "N_m")
+FORCE_NAMES = ("F_x", "F_y", "F_rx1", "F_rx2", "F_ry1", "F_ry2")
+
+
+@dataclass(frozen=True)
+class RunResult:
+    out_dir: Path
+    summary: dict
+    actuation: ActuationForces
+    tracking: TrackingReport | None
+    files: tuple[str, ...] = field(default=())
+    extras: dict = field(default_factory=dict)  # e.g. the PressureResult
+
+
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    _atomic_bytes(path, text.encode("utf-8"))
+
+
+def _csv_text(header: list[str], rows: np.ndarray) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(header)
+    np.savetxt(buf, rows, fmt="%.10g", delimiter=",")
+    return buf.getvalue()
+
+
+def sample_times(duration_s: float, interval_s: float) -> np.ndarray:
+    n = int(round(duration_s / interval_s))
+    if abs(n * interval_s - duration_s) > 1e-9 * duration_s:
+        n = int(np.ceil(duration_s / interval_s))
+    return np.linspace(0.0, duration_s, n + 1)
+
+
+def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | None = None) -> RunResult:
+    """Build the body, the constraints, solve the inverse dynamics, check forward, write the outputs."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    seconds: dict[str, float] = {}
+
+    def stage(name):
+        class _Timed:
+            def __enter__(self_inner):
+                self_inner.cm = recorder.stage(name)
+                self_inner.cm.__enter__()
+                self_inner.t0 = time.perf_counter()
+                if progress:
+                    progress(name, 0.0)
+
+            def __exit__(self_inner, *exc):
+                seconds[name] = time.perf_counter() - self_inner.t0
+                if progress and exc[0] is None:
+                    progress(name, 1.0)
+                return self_inner.cm.__exit__(*exc)
+
+        return _Timed()
+
+    def fraction(name, total):  # inside a stage: 1.0 is left to the stage's end
+        return None if progress is None else (lambda t: progress(name, min(0.999, t / total)))
+
+    inner_progress = None if progress is None else (lambda name, f: progress(name, min(0.999, f)))
+
+    # --- model -----------------------------------------------------------------------------------
+    with stage("model"):
+        mesh = build_mesh(plan)
+        material = Material(**plan.body.material.model_dump())
+        model = build_model(mesh, material, gravity_m_s2=(0.0, -9.81) if plan.body.gravity else (0.0, 0.0))
+        supports = support_dofs_of(plan)
+        recorder.values("model/settings", {
+            "n_elements": mesh.n_elements, "n_dof": mesh.n_dof, "length_m": mesh.length_m,
+            "height_m": mesh.height_m, "width_m": mesh.width_m, "law": material.law,
+            "poisson_split": material.poisson_split, "gravity": plan.body.gravity,
+        })
+        recorder.lines("model/reference_outline", [_outline(mesh, mesh.reference)], time_s=0.0)
+    T = float(plan.motion.duration_s)
+    times = sample_times(T, plan.output.sample_interval_s)
+    options = InverseOptions(time_step_s=plan.solver.time_step_s, rho_inf=plan.solver.rho_inf,
+                             newton_tolerance=plan.solver.newton_tolerance)
+
+    # --- trajectory ------------------------------------------------------------------------------
+    with stage("trajectory"):
+        constraints = build_constraints(plan, mesh)
+        f = constraints.evaluate(times)[0]
+        recorder.series("trajectory/constraints", times, f, list(constraints.labels))
+        recorder.text("trajectory/description", constraints.description)
+
+    # --- inverse ---------------------------------------------------------------------------------
+    with stage("inverse"):
+        actuation = inverse_dynamics(model, constraints, supports, times, options, recorder, fraction("inverse", T))
+        violations = constraint_violations(actuation, constraints)
+        free_res = free_equation_residual(model, actuation)
+        _log_inverse(recorder, mesh, actuation, violations)
+
+    # --- forward ---------------------------------------------------------------------------------
+    tracking = None
+    if plan.solver.forward_check:
+        with stage("forward"):
+            f_opts = InverseOptions(
+                time_step_s=plan.solver.forward_time_step_s or plan.solver.time_step_s,
+                rho_inf=plan.solver.rho_inf, newton_tolerance=plan.solver.newton_tolerance,
+            )
+            # Q_ca(t) must be known at every forward step: if the steps are not output samples,
+            # solve the inverse problem on the step grid too (linear interpolation would bias the check).
+            n_fwd = max(1, int(np.ceil(T / f_opts.time_step_s - 1e-9)))
+            grid = np.linspace(0.0, T, n_fwd + 1)
+            k = np.searchsorted(times, grid).clip(0, len(times) - 1)
+            on_samples = np.all(np.abs(times[k] - grid) <= 1e-12 * T)
+            source = actuation if on_samples else inverse_dynamics(model, constraints, supports, grid, options)
+            tracking = forward_check(model, source, supports, f_opts, recorder, fraction("forward", T))
+            recorder.series("forward/tracking_error_m", tracking.times_s, tracking.position_error_m,
+                            [f"node{n + 1}" for n in range(mesh.n_nodes)])
+            recorder.series("forward/gradient_error", tracking.times_s, tracking.gradient_error,
+                            [f"node{n + 1}" for n in range(mesh.n_nodes)])
+
+    summary: dict[str, Any] = {
+        "plan": plan.motion.model_dump(mode="json"),
+        "n_elements": mesh.n_elements,
+        "n_dof": mesh.n_dof,
+        "n_constraints": int(constraints.n_constraints),
+        "n_supports": int(len(supports)),
+        "fully_constrained": bool(actuation.fully_constrained),
+        "n_samples": int(len(times)),
+        "sample_interval_s": float(times[1] - times[0]),
+        "duration_s": T,
+        "constitutive_law": material.law,
+        "poisson_split": material.poisson_split,
+        "gravity": plan.body.gravity,
+        "constraint_residual": float(actuation.constraint_residual),
+        "constraint_violations": violations,
+        "free_equation_residual": free_res,
+        "max_tracking_error_m": None if tracking is None else tracking.max_tracking_error_m,
+        "max_gradient_error": None if tracking is None else tracking.max_gradient_error,
+        "max_tracking_error_rel_length": None if tracking is None else tracking.max_tracking_error_m / mesh.length_m,
+        "max_actuation_position_dof_n": float(np.abs(actuation.actuation.reshape(len(times), -1, 6)[..., :2]).max()),
+        "max_actuation_gradient_dof_n_m": float(np.abs(actuation.actuation.reshape(len(times), -1, 6)[..., 2:]).max()),
+        "units": UNITS,
+    }
+
+    # --- pressure (optional, pipeline/pressure.py) -------------------------------------------------
+    extras = {}
+    if plan.pressure is not None:
+        with stage("pressure"):
+            from pipeline.pressure import pressure_stage, write_pressure_outputs
+
+            pressure = pressure_stage(
+                model, supports, actuation, plan.pressure, recorder, inner_progress,
+                forward_dt_s=plan.solver.forward_time_step_s or plan.solver.time_step_s, rho_inf=plan.solver.rho_inf,
+            )
+            summary.update(write_pressure_outputs(pressure, out_dir))
+            extras["pressure"] = pressure
+
+    # --- outputs ---------------------------------------------------------------------------------
+    with stage("outputs"):
+        files = _write_outputs(plan, out_dir, mesh, actuation, tracking)
+    summary["stage_seconds"] = {k: round(v, 6) for k, v in seconds.items()}
+    _atomic_text(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    recorder.values("run/summary", {k: v for k, v in summary.items() if not isinstance(v, dict)})
+    return RunResult(out_dir, summary, actuation, tracking, ("summary.json",) + files, extras)
+
+
+def _outline(mesh, q, n: int = 41) -> np.ndarray:
+    x1 = np.linspace(0.0, mesh.length_m, n)
+    h = 0.5 * mesh.height_m
+    top = position_at(mesh, q, x1, np.full(n, h))
+    bottom = position_at(mesh, q, x1, np.full(n, -h))
+    return np.concatenate([top, bottom[::-1], top[:1]])
+
+
+def _log_inverse(recorder, mesh, actuation: ActuationForces, violations) -> None:
+    t = actuation.times_s
+    labels = [f"node{d // 6 + 1}.{COMPONENT_NAMES[d % 6]}" for d in actuation.constrained_dofs]
+    recorder.series("inverse/multipliers", t, actuation.multipliers, labels)
+    recorder.series("inverse/support_reactions", t, actuation.support_reactions,
+                    [f"node{d // 6 + 1}.{COMPONENT_NAMES[d % 6]}" for d in actuation.support_dofs])
+    recorder.series("inverse/actuation", t, actuation.actuation,
+                    [f"node{d // 6 + 1}.{FORCE_NAMES[d % 6]}" for d in range(mesh.n_dof)])
+    recorder.series("inverse/q", t, actuation.q, [f"node{d // 6 + 1}.{COMPONENT_NAMES[d % 6]}" for d in range(mesh.n_dof)])
+    recorder.values("inverse/constraint_violations", violations)
+    for k in np.unique(np.linspace(0, len(t) - 1, min(len(t), 51)).round().astype(int)):
+        recorder.lines("inverse/shape", [_outline(mesh, actuation.q[k])], time_s=float(t[k]))
+        recorder.points("inverse/nodes", actuation.q[k].reshape(-1, 6)[:, :2], time_s=float(t[k]))
+
+
+def _write_outputs(plan: Plan, out_dir: Path, mesh, actuation: ActuationForces, tracking) -> tuple[str, ...]:
+    t = actuation.times_s
+    files = []
+    arrays = dict(
+        times_s=t, q=actuation.q, qdot=actuation.qdot, qddot=actuation.qddot,
+        constrained_dofs=actuation.constrained_dofs, support_dofs=actuation.support_dofs,
+        multipliers=actuation.multipliers, support_reactions=actuation.support_reactions,
+        actuation=actuation.actuation,
+    )
+    if tracking is not None:
+        arrays.update(forward_times_s=tracking.times_s, forward_q=tracking.q,
+                      forward_position_error_m=tracking.position_error_m, forward_gradient_error=tracking.gradient_error)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    _atomic_bytes(out_dir / "timeseries.npz", buf.getvalue())
+    files.append("timeseries.npz")
+    if plan.output.csv:
+        free = np.setdiff1d(np.arange(mesh.n_dof), actuation.support_dofs)
+        header = ["time_s"] + [f"node{d // 6 + 1}_{FORCE_NAMES[d % 6]}_{FORCE_UNITS[d % 6]}" for d in free]
+        _atomic_text(out_dir / "actuation.csv", _csv_text(header, np.column_stack([t, actuation.actuation[:, free]])))
+        units = ("m", "m", "1", "1", "1", "1")
+        header = ["time_s"] + [f"node{d // 6 + 1}_{COMPONENT_NAMES[d % 6]}_{units[d % 6]}" for d in range(mesh.n_dof)]
+        _atomic_text(out_dir / "nodes.csv", _csv_text(header, np.column_stack([t, actuation.q])))
+        files += ["actuation.csv", "nodes.csv"]
+    if plan.output.plots:
+        from . import plots
+
+        ft = None if tracking is None else tracking.times_s
+        fq = None if tracking is None else tracking.q
+        plots.node_displacements(out_dir / "displacements.png", mesh, t, actuation.q, ft, fq)
+        plots.gradient_norms(out_dir / "norm_r_x.png", "r_x", t, actuation.q, ft, fq)
+        plots.gradient_norms(out_dir / "norm_r_y.png", "r_y", t, actuation.q, ft, fq)
+        plots.final_shape(out_dir / "final_shape.png", mesh, actuation.q[0], actuation.q[-1], None if fq is None else fq[-1])
+        node = min(5, mesh.n_nodes)
+        plots.node_forces(out_dir / f"forces_node{node}.png", t, actuation.actuation, node)
+        files += ["displacements.png", "norm_r_x.png", "norm_r_y.png", "final_shape.png", f"forces_node{node}.png"]
+        if tracking is not None:
+            plots.tracking_error(out_dir / "tracking_error.png", tracking.times_s, tracking.position_error_m)
+            files.append("tracking_error.png")
+    return tuple(files)

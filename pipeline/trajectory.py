@@ -1,0 +1,251 @@
+"""Rheonomic (driving) constraints from a plan: C_s = q[c] - f(t) = 0 (paper Eq. 3-4, 33-35).
+
+Coordinate-driving constraints have C_sq = a selection matrix, C_st = -f'(t) and Q_d = f''(t)
+exactly (ancf-reference.md section 7), so the whole trajectory is f, f', f'' at the constrained dofs.
+
+Two kinds of f:
+* the paper's quarter-circle law (Sect. 9.2): node i at x1_i goes to the angle
+  theta_i = (pi/2) x1_i / L on a circle of radius R about the root, final position
+  (R sin theta_i, -R (1 - cos theta_i)); f(t) = f(0) + p(t/T) (f_final - f(0)), where the gradient
+  increments are those of Eq. 33 (``follow``), Eq. 34 (``keep_taper``) or Eq. 35 (``straighten``),
+  added to the reference gradients (for the straight beam all three coincide);
+* keyframes (frames of a shapes.json) joined by a quintic B-spline (scipy make_interp_spline, k=5,
+  C4) with f' = f'' = 0 at both ends (rest to rest); with two keyframes this is the minimum-jerk
+  quintic. Derivatives are the spline's exact derivatives.
+
+Time profiles p(tau), tau = t/T clipped to [0, 1] (the motion holds after T):
+paper_quadratic tau^2 (the paper's (t/T)^2: starts at rest with a finite acceleration 2/T^2),
+minimum_jerk 10 tau^3 - 15 tau^4 + 6 tau^5 (rest to rest, zero end accelerations), cubic 3 tau^2 - 2 tau^3.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import make_interp_spline
+
+from .ancf import Mesh, node_dofs
+from .artifacts import NodalFrames
+from .plan import Plan
+
+
+# --- time profiles --------------------------------------------------------------------------------
+def profile(name: str, times_s: NDArray, duration_s: float) -> tuple[NDArray, NDArray, NDArray]:
+    """p, dp/dt, d2p/dt2 at times (n_t,); constant after the duration."""
+    T = float(duration_s)
+    tau = np.clip(np.asarray(times_s, dtype=float) / T, 0.0, 1.0)
+    inside = (np.asarray(times_s) >= 0.0) & (np.asarray(times_s) <= T)
+    if name == "paper_quadratic":
+        p, dp, ddp = tau**2, 2.0 * tau, np.full_like(tau, 2.0)
+    elif name == "minimum_jerk":
+        p = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+        dp = 30.0 * tau**2 * (1.0 - tau) ** 2
+        ddp = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
+    elif name == "cubic":
+        p, dp, ddp = tau**2 * (3.0 - 2.0 * tau), 6.0 * tau * (1.0 - tau), 6.0 - 12.0 * tau
+    else:
+        raise ValueError(f"unknown time profile {name!r}; use paper_quadratic, minimum_jerk or cubic")
+    return p, np.where(inside, dp, 0.0) / T, np.where(inside, ddp, 0.0) / T**2
+
+
+# --- the constraint set ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _BlendLaw:
+    start: NDArray  # (n_c,)
+    delta: NDArray  # (n_c,)
+    profile: str
+    duration_s: float
+
+    def __call__(self, t: NDArray):
+        p, dp, ddp = profile(self.profile, t, self.duration_s)
+        return (self.start + p[:, None] * self.delta, dp[:, None] * self.delta, ddp[:, None] * self.delta)
+
+
+@dataclass(frozen=True)
+class _SplineLaw:
+    spline: object  # scipy BSpline with values (n_c,)
+    t_end: float
+
+    def __call__(self, t: NDArray):
+        tc = np.clip(t, 0.0, self.t_end)
+        moving = ((t >= 0.0) & (t <= self.t_end))[:, None]
+        s = self.spline
+        return s(tc), np.where(moving, s(tc, 1), 0.0), np.where(moving, s(tc, 2), 0.0)
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """Coordinate-driving constraints q[dofs] = f(t).
+
+    dofs: (n_c,) global dof indices (0-based); labels: one name per constraint ('node2.x', ...);
+    duration_s: T; initial_q: (n_dof,) the consistent initial configuration (reference with the
+    constrained dofs at f(0)).
+    """
+
+    dofs: NDArray
+    labels: tuple[str, ...]
+    duration_s: float
+    initial_q: NDArray = field(repr=False)
+    law: object = field(repr=False)
+    description: str = ""
+
+    @property
+    def n_constraints(self) -> int:
+        return len(self.dofs)
+
+    def evaluate(self, times_s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """f, f', f'' at times (n_t,): three arrays (n_t, n_c), exact derivatives."""
+        t = np.atleast_1d(np.asarray(times_s, dtype=float))
+        return self.law(t)
+
+    def residual(self, times_s: NDArray, q: NDArray) -> NDArray:
+        """C_s = q[c] - f(t): (n_t, n_c)."""
+        return np.asarray(q)[:, self.dofs] - self.evaluate(times_s)[0]
+
+
+COMPONENT_NAMES = ("x", "y", "r_x1", "r_x2", "r_y1", "r_y2")
+
+
+def constrained_dofs(plan: Plan, mesh: Mesh, support_dofs: NDArray) -> NDArray:
+    """Sorted global dofs named by plan.constraints, support dofs excluded."""
+    supports = set(int(d) for d in support_dofs)
+    support_nodes = {n - 1 for n in plan.supports.clamped}
+    dofs: set[int] = set()
+    for s in plan.constraint_sets():
+        nodes = [n for n in range(mesh.n_nodes) if n not in support_nodes] if s.nodes == "all" else [n - 1 for n in s.nodes]
+        for n in nodes:
+            for quantity in s.quantity_list():
+                dofs.update(int(d) for d in node_dofs(n, quantity))
+    return np.array(sorted(dofs - supports), dtype=int)
+
+
+def support_dofs_of(plan: Plan) -> NDArray:
+    """Global dofs held by the supports (clamped: all 6, pinned: the position)."""
+    d = [node_dofs(n - 1, "all") for n in plan.supports.clamped] + [node_dofs(n - 1, "position") for n in plan.supports.pinned]
+    return np.unique(np.concatenate(d)).astype(int) if d else np.zeros(0, int)
+
+
+def quarter_circle_targets(mesh: Mesh, radius_m: float, gradients: str) -> NDArray:
+    """Final nodal coordinates of the paper's law (Sect. 9.2, Eq. 33-35): (n_dof,).
+
+    Positions: (R sin theta, -R (1 - cos theta)) about the root; gradients: the reference gradients
+    plus the increments of Eq. 33 / 34 / 35 at p = 1 (unchanged for 'none').
+    """
+    ref = mesh.reference.reshape(mesh.n_nodes, 6)
+    theta = 0.5 * np.pi * mesh.node_x1 / mesh.length_m
+    c, s = np.cos(theta), np.sin(theta)
+    out = ref.copy()
+    out[:, 0] = ref[0, 0] + radius_m * s
+    out[:, 1] = ref[0, 1] - radius_m * (1.0 - c)
+    ry2 = ref[:, 5]
+    if gradients != "none":
+        out[:, 2] = ref[:, 2] + (c - 1.0)
+        out[:, 3] = ref[:, 3] - s
+        if gradients == "follow":  # Eq. 33
+            out[:, 4], out[:, 5] = ref[:, 4] + s, ref[:, 5] + (c - 1.0)
+        elif gradients == "keep_taper":  # Eq. 34
+            out[:, 4], out[:, 5] = ref[:, 4] + ry2 * s, ref[:, 5] + ry2 * (c - 1.0)
+        elif gradients == "straighten":  # Eq. 35
+            out[:, 4], out[:, 5] = ref[:, 4] + s, ref[:, 5] + (c - ry2)
+        else:
+            raise ValueError(f"unknown gradients mode {gradients!r}")
+    return out.ravel()
+
+
+def load_nodal_frames(path: str | Path) -> NodalFrames:
+    """Read a shapes.json written by `msc reconstruct` (schema msc.shapes/1, via pipeline.shapes_io).
+
+    Also accepted (plain arrays): {"times_s": [...], "q": [[...], ...], "n_elements", "length_m", "height_m",
+    "width_m"?} or the same with "frames": [{"time_s", "q"}, ...] instead of times_s/q.
+    """
+    path = Path(path)
+    try:
+        from .shapes_io import read_shapes  # the reconstruction stage's reader (msc.shapes/1)
+    except ImportError:  # pragma: no cover
+        read_shapes = None
+    if not path.is_file():
+        raise ValueError(f"{path}: no such shapes file; create it with `msc reconstruct ... --out {path.name}`")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        if read_shapes is not None and isinstance(data, dict) and "schema" in data:
+            return read_shapes(path)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"cannot read shapes file {path}: {exc}") from None
+    try:
+        if "frames" in data and "q" not in data:
+            frames = data["frames"]
+            times = [f.get("time_s", f.get("t", i)) for i, f in enumerate(frames)]
+            q = [f["q"] for f in frames]
+        else:
+            times, q = data.get("times_s", list(range(len(data["q"])))), data["q"]
+        return NodalFrames(
+            times_s=np.asarray(times, float), q=np.asarray(q, float), n_elements=int(data["n_elements"]),
+            length_m=float(data["length_m"]), height_m=float(data["height_m"]),
+            width_m=data.get("width_m"), method=str(data.get("method", "")),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{path} is not a shapes file (times_s, q, n_elements, length_m, height_m): {exc}") from None
+
+
+def build_constraints(plan: Plan, mesh: Mesh, keyframes: NodalFrames | None = None) -> Constraints:
+    """The rheonomic constraints a plan names, on a mesh (built from plan.body and plan.reference)."""
+    supports = support_dofs_of(plan)
+    dofs = constrained_dofs(plan, mesh, supports)
+    labels = tuple(f"node{d // 6 + 1}.{COMPONENT_NAMES[d % 6]}" for d in dofs)
+    T = float(plan.motion.duration_s)
+    qc = plan.motion.quarter_circle
+    initial = np.array(mesh.reference, dtype=float)
+    if qc is not None:
+        final = quarter_circle_targets(mesh, qc.radius_m, qc.gradients)
+        law = _BlendLaw(initial[dofs].copy(), (final - initial)[dofs], plan.motion.profile, T)
+        text = f"quarter circle R = {qc.radius_m} m, gradients {qc.gradients}, profile {plan.motion.profile}"
+    else:
+        kf = plan.motion.keyframes
+        if keyframes is None:
+            keyframes = load_nodal_frames(plan.resolve(kf.shapes))
+        if keyframes.q.shape[1] != mesh.n_dof:
+            raise ValueError(
+                f"the keyframes have {keyframes.n_elements} elements, the body has {mesh.n_elements}: "
+                "set body.elements to match the shapes file"
+            )
+        idx = list(range(len(keyframes.times_s))) if kf.frames == "all" else list(kf.frames)
+        if any(i < 0 or i >= len(keyframes.times_s) for i in idx):
+            raise ValueError(f"keyframe index out of range: the shapes file has {len(keyframes.times_s)} frames")
+        if len(idx) < 2:
+            raise ValueError("keyframes need at least two frames")
+        times = np.linspace(0.0, T, len(idx)) if kf.times_s is None else np.asarray(kf.times_s, float)
+        if len(times) != len(idx):
+            raise ValueError(f"motion.keyframes.times_s has {len(times)} times for {len(idx)} frames")
+        values = keyframes.q[idx][:, dofs]
+        # k = 5 needs 2 boundary conditions per end: rest to rest (f' = f'' = 0).
+        zero = [(1, np.zeros(len(dofs))), (2, np.zeros(len(dofs)))]
+        k = 5 if len(idx) >= 2 else 3
+        spline = make_interp_spline(times, values, k=k, bc_type=(zero, zero))
+        law = _SplineLaw(spline, T)
+        initial[dofs] = values[0]
+        text = f"{len(idx)} keyframes, quintic spline, rest to rest"
+    initial[dofs] = law(np.array([0.0]))[0][0]
+    initial.setflags(write=False)
+    dofs.setflags(write=False)
+    return Constraints(dofs=dofs, labels=labels, duration_s=T, initial_q=initial, law=law, description=text)
+
+
+def build_mesh(plan: Plan) -> Mesh:
+    """The mesh of plan.body with the reference geometry of plan.reference."""
+    b = plan.body
+    kind = plan.reference_kind
+    if kind == "shapes":
+        frames = load_nodal_frames(plan.resolve(plan.reference.shapes))
+        k = plan.reference.frame
+        if k >= len(frames.times_s):
+            raise ValueError(f"reference.frame {k} is out of range: the shapes file has {len(frames.times_s)} frames")
+        if frames.n_elements != b.elements:
+            raise ValueError(f"the reference shapes have {frames.n_elements} elements, body.elements is {b.elements}")
+        return Mesh(b.elements, b.length_m, b.root_height_m, b.width_m, frames.q[k])
+    if kind == "tapered":
+        return Mesh.tapered(b.elements, b.length_m, b.taper.root_height_m, b.taper.tip_height_m, b.width_m)
+    return Mesh.straight(b.elements, b.length_m, b.root_height_m, b.width_m)

@@ -1,0 +1,170 @@
+"""Inverse dynamics against independent references: rigid motion, statics, direct multipliers, round trips."""
+
+import numpy as np
+import pytest
+
+from pipeline.ancf import (
+    Material, Mesh, build_model, clamped_dofs, damping_forces, elastic_forces, point_force, solve_static,
+)
+from pipeline.dynamics import (
+    HAVE_NUMBA, BatchedForces, InverseOptions, constraint_violations, forward_check, generalized_free_forces,
+    integrate_reduced, inverse_dynamics,
+)
+from pipeline.plan import parse_plan
+from pipeline.trajectory import Constraints, build_constraints, build_mesh, support_dofs_of
+
+MESH = Mesh.straight(4, 0.5, 0.2, 0.015)
+
+
+def _law(fn):
+    class Law:
+        def __call__(self, t):
+            return fn(np.asarray(t, float))
+    return Law()
+
+
+@pytest.mark.parametrize("compiled", [False, True] if HAVE_NUMBA else [False])
+@pytest.mark.parametrize("n_samples", [1, 70])  # 70: the threaded kernels
+def test_batched_forces_equal_the_element_kernels(compiled, n_samples):
+    model = build_model(Mesh.tapered(5, 0.5, 0.2, 0.1, 0.015), Material(bulk_viscosity_pa_s=5e3))
+    rng = np.random.default_rng(1)
+    q = model.mesh.reference + 0.02 * rng.standard_normal((n_samples, model.n_dof))
+    v = rng.standard_normal((n_samples, model.n_dof))
+    ref = elastic_forces(model, q) + damping_forces(model, q, v) + model.gravity_force
+    got = BatchedForces(model)(q, v, chunk=3, compiled=compiled)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-11 * np.abs(ref).max())
+    got = BatchedForces(model)(q, None, compiled=compiled)
+    np.testing.assert_allclose(got, elastic_forces(model, q) + model.gravity_force, rtol=0, atol=1e-11 * np.abs(ref).max())
+
+
+def test_rigid_prescribed_motion_needs_exactly_M_qdd():
+    """A free beam moved rigidly (rotation + translation), gravity off, damping on: Q_ca = M f''."""
+    model = build_model(MESH, Material(), gravity_m_s2=(0.0, 0.0))
+    e = MESH.reference.reshape(-1, 6)
+    r0, gx, gy = e[:, 0:2], e[:, 2:4], e[:, 4:6]
+    w, a, T = 40.0, np.array([3.0, -2.0]), 0.01  # theta = w t^2 / 2, translation a t^2 / 2
+
+    def rot(th):
+        c, s = np.cos(th), np.sin(th)
+        return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (n_t, 2, 2)
+
+    def law(t):
+        th, om, al = 0.5 * w * t**2, w * t, np.full_like(t, w)
+        R = rot(th)
+        J = np.array([[0.0, -1.0], [1.0, 0.0]])
+        out = []
+        for order in range(3):
+            parts = []
+            for vec in (r0, gx, gy):
+                Rv = np.einsum("tij,nj->tni", R, vec)
+                JRv = np.einsum("ij,tnj->tni", J, Rv)
+                if order == 0:
+                    x = Rv
+                elif order == 1:
+                    x = om[:, None, None] * JRv
+                else:  # d2/dt2 R v = al J R v - om^2 R v
+                    x = al[:, None, None] * JRv - (om**2)[:, None, None] * Rv
+                parts.append(x)
+            q = np.concatenate(parts, axis=-1)[..., [0, 1, 2, 3, 4, 5]]
+            if order == 0:
+                q[..., 0:2] += 0.5 * a * t[:, None, None] ** 2
+            elif order == 1:
+                q[..., 0:2] += a * t[:, None, None]
+            else:
+                q[..., 0:2] += a
+            out.append(q.reshape(len(t), -1))
+        return tuple(out)
+
+    dofs = np.arange(MESH.n_dof)
+    cons = Constraints(dofs, tuple(map(str, dofs)), T, MESH.reference.copy(), _law(law))
+    t = np.linspace(0, T, 11)
+    act = inverse_dynamics(model, cons, np.zeros(0, int), t)
+    qdd = law(t)[2]
+    expected = qdd @ model.mass_matrix
+    assert act.fully_constrained
+    np.testing.assert_allclose(act.actuation, expected, atol=1e-9 * np.abs(expected).max())
+    # and the elastic and damping parts really vanish along the motion
+    assert np.abs(BatchedForces(model)(act.q, act.qdot)).max() < 1e-9 * np.abs(expected).max()
+
+
+def test_static_shape_held_needs_minus_elastic_minus_gravity():
+    """Hold the static solution under a tip load: Q_ca = -Q_k - Q_g = the tip load (statics consistency)."""
+    model = build_model(MESH, Material())
+    load = point_force(MESH, 0.5, 0.0, [0.0, -200.0])
+    fixed = clamped_dofs(0)
+    qs = solve_static(model, fixed, load=load, gravity=True).q
+    free = np.setdiff1d(np.arange(MESH.n_dof), fixed)
+    cons = Constraints(free, tuple(map(str, free)), 0.01, qs.copy(),
+                       _law(lambda t: (np.repeat(qs[free][None], len(t), 0), np.zeros((len(t), free.size)), np.zeros((len(t), free.size)))))
+    act = inverse_dynamics(model, cons, fixed, np.linspace(0, 0.01, 5))
+    np.testing.assert_allclose(act.actuation[:, free], np.repeat(load[free][None], 5, 0), atol=1e-6 * 200)
+    np.testing.assert_allclose(act.actuation[0, free], -(elastic_forces(model, qs) + model.gravity_force)[free], atol=1e-9)
+    # lambda_m = Q_e at the root; the support pushes on the body with -lambda_m = -(tip load + weight)
+    weight = model.gravity_force.reshape(-1, 6)[:, :2].sum(0)
+    np.testing.assert_allclose(act.support_reactions[0][:2], np.array([0, -200.0]) + weight, rtol=1e-6, atol=1e-6)
+
+
+PARTIAL = """\
+body: {length_m: 0.5, height_m: 0.2, width_m: 0.015, elements: 4, gravity: true}
+motion: {duration_s: 0.01, quarter_circle: {radius_m: 0.25, gradients: none}, profile: PROFILE}
+constraints: all_positions
+"""
+
+
+def _setup(text):
+    plan = parse_plan(text)
+    mesh = build_mesh(plan)
+    model = build_model(mesh, Material())
+    return model, build_constraints(plan, mesh), support_dofs_of(plan)
+
+
+def test_partially_constrained_multipliers_equal_a_direct_computation():
+    model, cons, sup = _setup(PARTIAL.replace("PROFILE", "minimum_jerk"))
+    opts = InverseOptions(time_step_s=1e-4)
+    t = np.linspace(0, 0.01, 101)  # on the step grid
+    act = inverse_dynamics(model, cons, sup, t, opts)
+    assert not act.fully_constrained
+    Qe = elastic_forces(model, act.q) + damping_forces(model, act.q, act.qdot) + model.gravity_force
+    lam = Qe - act.qddot @ model.mass_matrix
+    np.testing.assert_allclose(act.multipliers, lam[:, cons.dofs], atol=1e-9 * np.abs(lam).max())
+    np.testing.assert_allclose(act.support_reactions, lam[:, sup], atol=1e-9 * np.abs(lam).max())
+    free = np.setdiff1d(np.arange(model.n_dof), np.r_[cons.dofs, sup])
+    # the free equations M_ii q_i'' = Q_i - M_id f'' hold at every step (lambda = 0 on free dofs)
+    assert np.abs(lam[:, free]).max() < 1e-6 * np.abs(lam).max()
+    v = constraint_violations(act, cons)
+    assert v == {"position": 0.0, "velocity": 0.0, "acceleration": 0.0}  # coordinate constraints: exact
+    assert generalized_free_forces(act).shape == (101, model.n_dof - 6)  # Q_sd, Eq. 19
+
+
+def test_reduced_integrator_converges_second_order():
+    model, cons, sup = _setup(PARTIAL.replace("PROFILE", "minimum_jerk"))
+    ends = [integrate_reduced(model, cons, sup, 0.01, InverseOptions(time_step_s=dt)).q[-1] for dt in (4e-4, 2e-4, 1e-4, 5e-5)]
+    e1, e2, e3 = (np.abs(ends[i] - ends[-1]).max() for i in range(3))
+    assert e1 / e2 > 2.5 and e2 / e3 > 2.5, (e1, e2, e3)
+
+
+@pytest.mark.parametrize("kind", ["partial", "full"])
+def test_round_trip_inverse_then_forward_reproduces_the_motion(kind):
+    """Forward with only the supports and Q_ca(t) (pipeline.ancf.integrate, another integrator) tracks."""
+    text = PARTIAL.replace("PROFILE", "minimum_jerk")
+    if kind == "full":
+        text = text.replace("gradients: none", "gradients: follow").replace("all_positions", "positions_and_gradients")
+    model, cons, sup = _setup(text)
+    opts = InverseOptions(time_step_s=1e-4)
+    act = inverse_dynamics(model, cons, sup, np.linspace(0, 0.01, 101), opts)
+    rep = forward_check(model, act, sup, opts)
+    # minimum jerk is not integrated exactly by generalized-alpha: O(dt^2) error, ~0.02 % of L at 1e-4 s
+    assert rep.max_tracking_error_m < 1e-3 * 0.5
+    assert rep.max_gradient_error < 2e-3
+    assert rep.max_tracking_error_m > 0.0
+    assert rep.position_error_m.shape == (101, model.mesh.n_nodes)
+
+
+def test_forward_check_converges_second_order_when_the_motion_is_not_quadratic():
+    """For minimum jerk the forward step matters: the tracking error falls ~ dt^2 (not trivially exact)."""
+    text = PARTIAL.replace("PROFILE", "minimum_jerk").replace("gradients: none", "gradients: follow").replace(
+        "all_positions", "positions_and_gradients")
+    model, cons, sup = _setup(text)
+    act = inverse_dynamics(model, cons, sup, np.linspace(0, 0.01, 201))
+    errs = [forward_check(model, act, sup, InverseOptions(time_step_s=dt)).max_tracking_error_m for dt in (1e-3, 5e-4)]
+    assert errs[1] < errs[0] / 3.0  # second order

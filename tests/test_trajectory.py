@@ -1,0 +1,83 @@
+"""Rheonomic constraints: the paper's Tables 1-2, exact time derivatives (finite differences), splines."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.plan import parse_plan
+from pipeline.trajectory import build_constraints, build_mesh, node_dofs, profile
+
+BASE = """\
+body: {length_m: 0.5, height_m: 0.2, width_m: 0.015, elements: 8}
+motion:
+  duration_s: 0.01
+  quarter_circle: {radius_m: 0.25, gradients: follow}
+  profile: PROFILE
+"""
+
+
+def _constraints(text):
+    plan = parse_plan(text)
+    return build_constraints(plan, build_mesh(plan))
+
+
+def test_node9_matches_the_papers_tables_1_and_2():
+    cons = _constraints(BASE.replace("PROFILE", "paper_quadratic"))
+    t = np.array([0.0, 2e-3, 4e-3, 6e-3, 8e-3, 10e-3])
+    f = cons.evaluate(t)[0]
+    cols = [list(cons.dofs).index(d) for d in node_dofs(8, "all")]
+    table2 = np.array([  # paper Table 2 (Table 1 is its first two columns)
+        [0.5, 0, 1, 0, 0, 1], [0.49, -0.01, 0.96, -0.04, 0.04, 0.96], [0.46, -0.04, 0.84, -0.16, 0.16, 0.84],
+        [0.41, -0.09, 0.64, -0.36, 0.36, 0.64], [0.34, -0.16, 0.36, -0.64, 0.64, 0.36], [0.25, -0.25, 0, -1, 1, 0],
+    ])
+    np.testing.assert_allclose(f[:, cols], table2, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["paper_quadratic", "minimum_jerk", "cubic"])
+def test_time_derivatives_match_central_differences(name):
+    cons = _constraints(BASE.replace("PROFILE", name))
+    t = np.linspace(5e-4, 9.5e-3, 7)
+    h = 1e-7
+    f, fd, fdd = cons.evaluate(t)
+    fp, fm = cons.evaluate(t + h)[0], cons.evaluate(t - h)[0]
+    scale = np.abs(fd).max()
+    np.testing.assert_allclose((fp - fm) / (2 * h), fd, atol=1e-7 * scale)
+    np.testing.assert_allclose(cons.evaluate(t + h)[1] - cons.evaluate(t - h)[1], 2 * h * fdd, atol=1e-7 * h * np.abs(fdd).max() + 1e-12)
+    # rest at the start; the motion holds after T
+    assert np.allclose(cons.evaluate([0.0])[1], 0.0)
+    f_after, fd_after, fdd_after = cons.evaluate([0.02])
+    np.testing.assert_allclose(f_after, cons.evaluate([0.01])[0])
+    assert np.allclose(fd_after, 0) and np.allclose(fdd_after, 0)
+
+
+def test_profiles_end_conditions():
+    t = np.array([0.0, 1.0])
+    p, dp, ddp = profile("minimum_jerk", t, 1.0)
+    assert np.allclose(p, [0, 1]) and np.allclose(dp, 0) and np.allclose(ddp, 0)
+    p, dp, ddp = profile("paper_quadratic", t, 1.0)
+    assert np.allclose(p, [0, 1]) and np.allclose(dp, [0, 2]) and np.allclose(ddp, 2)
+
+
+def test_keyframes_quintic_spline_interpolates_rest_to_rest(tmp_path):
+    plan0 = parse_plan(BASE.replace("PROFILE", "paper_quadratic"))
+    mesh = build_mesh(plan0)
+    arc = build_constraints(plan0, mesh)
+    times = np.array([0.0, 3e-3, 6e-3, 10e-3])
+    q = np.repeat(mesh.reference[None], 4, 0)
+    q[:, arc.dofs] = arc.evaluate(times)[0]
+    shapes = {"times_s": times.tolist(), "q": q.tolist(), "n_elements": 8, "length_m": 0.5, "height_m": 0.2}
+    (tmp_path / "shapes.json").write_text(json.dumps(shapes))
+    text = BASE.replace("quarter_circle: {radius_m: 0.25, gradients: follow}", "keyframes: {shapes: shapes.json}")
+    plan = parse_plan(text.replace("PROFILE", "paper_quadratic"), tmp_path / "plan.yaml")
+    cons = build_constraints(plan, mesh)
+    f, fd, fdd = cons.evaluate(np.linspace(0, 0.01, 4))  # keyframes evenly spaced by default
+    kf_times = np.linspace(0, 0.01, 4)
+    np.testing.assert_allclose(cons.evaluate(kf_times)[0], q[:, cons.dofs], atol=1e-12)
+    assert np.abs(fd[[0, -1]]).max() < 1e-9 and np.abs(fdd[[0, -1]]).max() < 1e-6  # clamped ends
+    t = np.linspace(1e-3, 9e-3, 5)
+    h = 1e-7
+    np.testing.assert_allclose((cons.evaluate(t + h)[0] - cons.evaluate(t - h)[0]) / (2 * h), cons.evaluate(t)[1],
+                               atol=1e-6 * np.abs(cons.evaluate(t)[1]).max())
+    np.testing.assert_allclose((cons.evaluate(t + h)[1] - cons.evaluate(t - h)[1]) / (2 * h), cons.evaluate(t)[2],
+                               atol=1e-5 * np.abs(cons.evaluate(t)[2]).max())
