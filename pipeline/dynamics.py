@@ -26,15 +26,18 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from .ancf import ConvergenceError, GeneralizedAlpha, integrate
-from .ancf.forces import BeamModel, damping_matrix, damping_stiffness, elastic_tangent
+from .ancf.forces import (
+    BeamModel,
+    damping_forces,
+    damping_matrix,
+    damping_stiffness,
+    elastic_forces,
+    elastic_tangent,
+    inertia_forces,
+)
 from .artifacts import ActuationForces
 from .record import NULL_RECORDER
 from .trajectory import Constraints
-
-#: Element-samples per batched force evaluation: small enough to stay in cache (8 elements x 128
-#: samples is ~2.5x faster than x 1024 here).
-CHUNK_ELEMENT_SAMPLES = 1024
-
 
 @dataclass(frozen=True)
 class InverseOptions:
@@ -47,225 +50,14 @@ class InverseOptions:
     damping: bool = True
 
 
-# --- compiled kernels (optional: numba) -----------------------------------------------------------
-# The same integrals as BatchedForces' numpy path, as loops over samples, elements and quadrature
-# points (element dofs are the contiguous block 6e .. 6e+11, so no gather is needed).
-try:  # pragma: no cover - exercised when numba is installed
-    from numba import njit as _njit
-
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover
-    HAVE_NUMBA = False
-
-if HAVE_NUMBA:
-
-    from numba import prange as _prange
-
-    def _elastic_kernel_py(q, grad, dV, D, out):  # q, out: (n_t, n_dof); grad (e, nq, 6, 2); dV (e, nq)
-        n_t = q.shape[0]
-        n_el, n_q = dV.shape
-        for t in _prange(n_t):
-            for e in range(n_el):
-                b = 6 * e
-                for p in range(n_q):
-                    F11 = F12 = F21 = F22 = 0.0
-                    for k in range(6):
-                        g0, g1 = grad[e, p, k, 0], grad[e, p, k, 1]
-                        x, y = q[t, b + 2 * k], q[t, b + 2 * k + 1]
-                        F11 += x * g0
-                        F12 += x * g1
-                        F21 += y * g0
-                        F22 += y * g1
-                    E11 = 0.5 * (F11 * F11 + F21 * F21 - 1.0)
-                    E22 = 0.5 * (F12 * F12 + F22 * F22 - 1.0)
-                    G12 = F11 * F12 + F21 * F22
-                    S11 = D[0, 0] * E11 + D[0, 1] * E22 + D[0, 2] * G12
-                    S22 = D[1, 0] * E11 + D[1, 1] * E22 + D[1, 2] * G12
-                    S12 = D[2, 0] * E11 + D[2, 1] * E22 + D[2, 2] * G12
-                    w = dV[e, p]
-                    P11 = w * (F11 * S11 + F12 * S12)
-                    P12 = w * (F11 * S12 + F12 * S22)
-                    P21 = w * (F21 * S11 + F22 * S12)
-                    P22 = w * (F21 * S12 + F22 * S22)
-                    for k in range(6):
-                        g0, g1 = grad[e, p, k, 0], grad[e, p, k, 1]
-                        out[t, b + 2 * k] -= P11 * g0 + P12 * g1
-                        out[t, b + 2 * k + 1] -= P21 * g0 + P22 * g1
-
-    def _damping_kernel_py(q, qd, grad, dV, mu, lam, out):
-        n_t = q.shape[0]
-        n_el, n_q = dV.shape
-        for t in _prange(n_t):
-            for e in range(n_el):
-                b = 6 * e
-                for p in range(n_q):
-                    F11 = F12 = F21 = F22 = 0.0
-                    D11 = D12 = D21 = D22 = 0.0
-                    for k in range(6):
-                        g0, g1 = grad[e, p, k, 0], grad[e, p, k, 1]
-                        x, y = q[t, b + 2 * k], q[t, b + 2 * k + 1]
-                        u, v = qd[t, b + 2 * k], qd[t, b + 2 * k + 1]
-                        F11 += x * g0
-                        F12 += x * g1
-                        F21 += y * g0
-                        F22 += y * g1
-                        D11 += u * g0
-                        D12 += u * g1
-                        D21 += v * g0
-                        D22 += v * g1
-                    C11 = F11 * F11 + F21 * F21
-                    C22 = F12 * F12 + F22 * F22
-                    C12 = F11 * F12 + F21 * F22
-                    detC = C11 * C22 - C12 * C12
-                    I11, I22, I12 = C22 / detC, C11 / detC, -C12 / detC
-                    J = F11 * F22 - F12 * F21
-                    A11 = F11 * D11 + F21 * D21
-                    A22 = F12 * D12 + F22 * D22
-                    A12 = 0.5 * (F11 * D12 + F21 * D22 + F12 * D11 + F22 * D21)
-                    B11 = I11 * A11 + I12 * A12
-                    B12 = I11 * A12 + I12 * A22
-                    B21 = I12 * A11 + I22 * A12
-                    B22 = I12 * A12 + I22 * A22
-                    S11 = 2.0 * mu * (B11 * I11 + B12 * I12)
-                    S22 = 2.0 * mu * (B21 * I12 + B22 * I22)
-                    S12 = 2.0 * mu * (B11 * I12 + B12 * I22)
-                    if lam != 0.0:
-                        tr = B11 + B22
-                        S11 += lam * tr * I11
-                        S22 += lam * tr * I22
-                        S12 += lam * tr * I12
-                    w = dV[e, p] * J
-                    P11 = w * (F11 * S11 + F12 * S12)
-                    P12 = w * (F11 * S12 + F12 * S22)
-                    P21 = w * (F21 * S11 + F22 * S12)
-                    P22 = w * (F21 * S12 + F22 * S22)
-                    for k in range(6):
-                        g0, g1 = grad[e, p, k, 0], grad[e, p, k, 1]
-                        out[t, b + 2 * k] -= P11 * g0 + P12 * g1
-                        out[t, b + 2 * k + 1] -= P21 * g0 + P22 * g1
-
-    # serial versions for single configurations (time stepping), threaded ones over time samples
-    _elastic_serial = _njit(cache=True)(_elastic_kernel_py)
-    _damping_serial = _njit(cache=True)(_damping_kernel_py)
-    _elastic_parallel = _njit(cache=True, parallel=True)(_elastic_kernel_py)
-    _damping_parallel = _njit(cache=True, parallel=True)(_damping_kernel_py)
-
-
-# --- batched forces (fast path) -------------------------------------------------------------------
-class BatchedForces:
-    """Q_k + Q_v + Q_g for many configurations at once: the same integrals as pipeline.ancf.forces.
-
-    The kernels there are general einsums; over thousands of time samples the element loop is
-    better done as one matrix product per element: F = e @ G and Q = P @ W, with G (e, 12, n_q*4)
-    holding the reference gradients g_k and W = -dV G^T. Checked against the kernels in the tests.
-    """
-
-    def __init__(self, model: BeamModel):
-        self.model = model
-        mesh = model.mesh
-        self.element_dofs = mesh.element_dofs
-        self.parts = [(np.asarray(D), *self._operators(quad)) for D, quad in model.elastic_parts]
-        self.raw_parts = [(np.ascontiguousarray(D, dtype=float), np.ascontiguousarray(quad.grad), np.ascontiguousarray(quad.dV))
-                          for D, quad in model.elastic_parts]
-        self.raw_full = (np.ascontiguousarray(model.full.grad), np.ascontiguousarray(model.full.dV))
-        self.damping_ops = self._operators(model.full)
-        self.mu = model.material.viscosity_pa_s
-        self.lam = model.material.bulk_viscosity_pa_s
-
-    @staticmethod
-    def _operators(quad):
-        g = quad.grad  # (e, q, 6, 2)
-        n_el, n_q = g.shape[:2]
-        G = np.zeros((n_el, 6, 2, n_q, 2, 2))
-        for i in range(2):
-            G[:, :, i, :, i, :] = np.transpose(g, (0, 2, 1, 3))  # [e, k, q, J]
-        G = G.reshape(n_el, 12, n_q * 4)
-        W = -np.swapaxes(G, 1, 2) * np.repeat(quad.dV, 4, axis=1)[:, :, None]
-        return G, W, n_q
-
-    def _deformation(self, e_vec, G, n_q):
-        F = np.matmul(e_vec, G).reshape(e_vec.shape[0], e_vec.shape[1], n_q, 4)
-        return F[..., 0], F[..., 1], F[..., 2], F[..., 3]  # F11, F12, F21, F22 (F_iJ, flat i*2+J)
-
-    def _force(self, F, S11, S22, S12, W):
-        F11, F12, F21, F22 = F
-        P = np.stack([F11 * S11 + F12 * S12, F11 * S12 + F12 * S22, F21 * S11 + F22 * S12, F21 * S12 + F22 * S22], -1)
-        return np.matmul(P.reshape(P.shape[0], P.shape[1], -1), W)  # (e, t, 12)
-
-    def element_forces(self, e_vec: NDArray, edot_vec: NDArray | None) -> NDArray:
-        """(e, t, 12) element coordinates (and velocities) -> (e, t, 12) Q_k (+ Q_v)."""
-        out = 0.0
-        for D, G, W, n_q in self.parts:
-            F = self._deformation(e_vec, G, n_q)
-            F11, F12, F21, F22 = F
-            E11 = 0.5 * (F11 * F11 + F21 * F21 - 1.0)
-            E22 = 0.5 * (F12 * F12 + F22 * F22 - 1.0)
-            G12 = F11 * F12 + F21 * F22  # 2 E12
-            S11 = D[0, 0] * E11 + D[0, 1] * E22 + D[0, 2] * G12
-            S22 = D[1, 0] * E11 + D[1, 1] * E22 + D[1, 2] * G12
-            S12 = D[2, 0] * E11 + D[2, 1] * E22 + D[2, 2] * G12
-            out = out + self._force(F, S11, S22, S12, W)
-        if edot_vec is not None and (self.mu or self.lam):
-            G, W, n_q = self.damping_ops
-            F = self._deformation(e_vec, G, n_q)
-            Fd = self._deformation(edot_vec, G, n_q)
-            F11, F12, F21, F22 = F
-            D11, D12, D21, D22 = Fd
-            C11, C22, C12 = F11 * F11 + F21 * F21, F12 * F12 + F22 * F22, F11 * F12 + F21 * F22
-            detC = C11 * C22 - C12 * C12
-            I11, I22, I12 = C22 / detC, C11 / detC, -C12 / detC  # C^-1
-            J = F11 * F22 - F12 * F21
-            # Edot = sym(F^T Fdot)
-            A11 = F11 * D11 + F21 * D21
-            A22 = F12 * D12 + F22 * D22
-            A12 = 0.5 * (F11 * D12 + F21 * D22 + F12 * D11 + F22 * D21)
-            # B = C^-1 Edot, then C^-1 Edot C^-1
-            B11, B12 = I11 * A11 + I12 * A12, I11 * A12 + I12 * A22
-            B21, B22 = I12 * A11 + I22 * A12, I12 * A12 + I22 * A22
-            K11 = B11 * I11 + B12 * I12
-            K22 = B21 * I12 + B22 * I22
-            K12 = B11 * I12 + B12 * I22
-            S11, S22, S12 = 2.0 * self.mu * K11, 2.0 * self.mu * K22, 2.0 * self.mu * K12
-            if self.lam:
-                tr = B11 + B22
-                S11, S22, S12 = S11 + self.lam * tr * I11, S22 + self.lam * tr * I22, S12 + self.lam * tr * I12
-            out = out + self._force(F, J * S11, J * S22, J * S12, W)
-        return out
-
-    def __call__(self, q: NDArray, qdot: NDArray | None = None, chunk: int | None = None,
-                 compiled: bool | None = None) -> NDArray:
-        """Q_e = Q_k + Q_v + Q_g at configurations (n_t, n_dof) -> (n_t, n_dof).
-
-        compiled: use the numba kernels (default: when numba is installed), else the numpy path.
-        """
-        if compiled is None:
-            compiled = HAVE_NUMBA
-        if compiled:
-            q2 = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
-            out = np.zeros(q2.shape)
-            threaded = q2.shape[0] >= 64
-            elastic, damping = (_elastic_parallel, _damping_parallel) if threaded else (_elastic_serial, _damping_serial)
-            for D, grad, dV in self.raw_parts:
-                elastic(q2, grad, dV, D, out)
-            if qdot is not None and (self.mu or self.lam):
-                qd2 = np.ascontiguousarray(np.atleast_2d(qdot), dtype=float)
-                damping(q2, qd2, *self.raw_full, float(self.mu), float(self.lam), out)
-            return out + self.model.gravity_force
-        q = np.atleast_2d(q)
-        n_t, n_dof = q.shape
-        mesh = self.model.mesh
-        chunk = chunk or max(4, CHUNK_ELEMENT_SAMPLES // mesh.n_elements)
-        out = np.empty((n_t, n_dof))
-        for start in range(0, n_t, chunk):
-            sl = slice(start, min(n_t, start + chunk))
-            e_vec = np.ascontiguousarray(np.swapaxes(q[sl][:, self.element_dofs], 0, 1))
-            ed = None if qdot is None else np.ascontiguousarray(np.swapaxes(np.atleast_2d(qdot)[sl][:, self.element_dofs], 0, 1))
-            Q_el = self.element_forces(e_vec, ed)  # (e, t, 12)
-            nodal = np.zeros((sl.stop - sl.start, mesh.n_nodes, 6))
-            nodal[:, :-1] += np.swapaxes(Q_el[..., :6], 0, 1)
-            nodal[:, 1:] += np.swapaxes(Q_el[..., 6:], 0, 1)
-            out[sl] = nodal.reshape(-1, n_dof)
-        return out + self.model.gravity_force
+def applied_forces_batch(model: BeamModel, q: NDArray, qdot: NDArray | None = None) -> NDArray:
+    """Q_e = Q_k + Q_v + Q_g at configurations (n_t, n_dof) -> (n_t, n_dof) (no Q_v if qdot is None)."""
+    q = np.atleast_2d(q)
+    Q = elastic_forces(model, q) + model.gravity_force
+    mat = model.material
+    if qdot is not None and (mat.viscosity_pa_s or mat.bulk_viscosity_pa_s):
+        Q = Q + damping_forces(model, q, np.atleast_2d(qdot))
+    return Q
 
 
 # --- shared helpers -------------------------------------------------------------------------------
@@ -334,11 +126,9 @@ def integrate_reduced(
     support_dofs: NDArray,
     t_end: float,
     options: InverseOptions,
-    forces: BatchedForces | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> ReducedSolution:
     """Integrate M_ii q_i'' = Q_i - M_id f'' (coordinate partitioning) on a uniform grid."""
-    forces = forces or BatchedForces(model)
     n_dof = model.n_dof
     c = constraints.dofs
     free = _complement(n_dof, c, support_dofs)
@@ -362,7 +152,7 @@ def integrate_reduced(
     def residual(k, x_, v_, acc_):
         q_full[c], qd_full[c] = f_all[k], fd_all[k]
         q_full[free], qd_full[free] = x_, v_
-        Q = forces(q_full[None], qd_full[None] if options.damping else None)[0]
+        Q = applied_forces_batch(model, q_full[None], qd_full[None] if options.damping else None)[0]
         return M_ii @ acc_ + M_ic @ fdd_all[k] - Q[free]
 
     def newton_matrix():
@@ -452,18 +242,17 @@ def inverse_dynamics(
         raise ValueError("driving constraints and supports overlap; drop the support dofs from the constraints")
     free = _complement(n_dof, c, support_dofs)
     fully = free.size == 0
-    forces = BatchedForces(model)
     if fully:
         q, qd, qdd = prescribed_state(constraints, times_s)
     else:
-        sol = integrate_reduced(model, constraints, support_dofs, float(times_s[-1]), options, forces, progress)
+        sol = integrate_reduced(model, constraints, support_dofs, float(times_s[-1]), options, progress)
         q, qd, qdd = _resample(sol, constraints, free, times_s)
         recorder.values("inverse/integration", {
             "steps": len(sol.t) - 1, "time_step_s": float(sol.t[1] - sol.t[0]),
             "newton_iterations": sol.newton_iterations, "newton_matrix_updates": sol.matrix_updates,
         })
     # First block row of Eq. 7: C_q^T lambda = Q_e - M q'' (C_q = selection).
-    lam = forces(q, qd if options.damping else None) - qdd @ model.mass_matrix  # M symmetric
+    lam = applied_forces_batch(model, q, qd if options.damping else None) - inertia_forces(model, qdd)
     actuation = np.zeros((len(times_s), n_dof))
     actuation[:, c] = -lam[:, c]
     residual = float(np.max(np.abs(constraints.residual(times_s, q)))) if c.size else 0.0
@@ -492,9 +281,10 @@ def free_equation_residual(model: BeamModel, actuation: ActuationForces, damping
     free = _complement(model.n_dof, actuation.constrained_dofs, actuation.support_dofs)
     if free.size == 0:
         return 0.0
-    Q = BatchedForces(model)(actuation.q, actuation.qdot if damping else None)
-    r = (actuation.qddot @ model.mass_matrix - Q)[:, free]
-    scale = np.max(np.abs((actuation.qddot @ model.mass_matrix)[:, free])) + np.max(np.abs(Q[:, free])) + 1e-30
+    Q = applied_forces_batch(model, actuation.q, actuation.qdot if damping else None)
+    Ma = inertia_forces(model, actuation.qddot)
+    r = (Ma - Q)[:, free]
+    scale = np.max(np.abs(Ma[:, free])) + np.max(np.abs(Q[:, free])) + 1e-30
     return float(np.max(np.abs(r)) / scale)
 
 

@@ -7,7 +7,7 @@ from pipeline.ancf import (
     Material, Mesh, build_model, clamped_dofs, damping_forces, elastic_forces, point_force, solve_static,
 )
 from pipeline.dynamics import (
-    HAVE_NUMBA, BatchedForces, InverseOptions, constraint_violations, forward_check, generalized_free_forces,
+    InverseOptions, applied_forces_batch, constraint_violations, forward_check, generalized_free_forces,
     integrate_reduced, inverse_dynamics,
 )
 from pipeline.plan import parse_plan
@@ -21,20 +21,6 @@ def _law(fn):
         def __call__(self, t):
             return fn(np.asarray(t, float))
     return Law()
-
-
-@pytest.mark.parametrize("compiled", [False, True] if HAVE_NUMBA else [False])
-@pytest.mark.parametrize("n_samples", [1, 70])  # 70: the threaded kernels
-def test_batched_forces_equal_the_element_kernels(compiled, n_samples):
-    model = build_model(Mesh.tapered(5, 0.5, 0.2, 0.1, 0.015), Material(bulk_viscosity_pa_s=5e3))
-    rng = np.random.default_rng(1)
-    q = model.mesh.reference + 0.02 * rng.standard_normal((n_samples, model.n_dof))
-    v = rng.standard_normal((n_samples, model.n_dof))
-    ref = elastic_forces(model, q) + damping_forces(model, q, v) + model.gravity_force
-    got = BatchedForces(model)(q, v, chunk=3, compiled=compiled)
-    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-11 * np.abs(ref).max())
-    got = BatchedForces(model)(q, None, compiled=compiled)
-    np.testing.assert_allclose(got, elastic_forces(model, q) + model.gravity_force, rtol=0, atol=1e-11 * np.abs(ref).max())
 
 
 def test_rigid_prescribed_motion_needs_exactly_M_qdd():
@@ -84,7 +70,7 @@ def test_rigid_prescribed_motion_needs_exactly_M_qdd():
     assert act.fully_constrained
     np.testing.assert_allclose(act.actuation, expected, atol=1e-9 * np.abs(expected).max())
     # and the elastic and damping parts really vanish along the motion
-    assert np.abs(BatchedForces(model)(act.q, act.qdot)).max() < 1e-9 * np.abs(expected).max()
+    assert np.abs(applied_forces_batch(model, act.q, act.qdot)).max() < 1e-9 * np.abs(expected).max()
 
 
 def test_static_shape_held_needs_minus_elastic_minus_gravity():

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import compiled
 from .material import Material
 from .mesh import Mesh, assemble_matrix, assemble_vector
 from .shapes import gauss_legendre, shape_functions, shape_gradients
@@ -59,7 +60,7 @@ def build_quadrature(mesh: Mesh, n_x1: int, n_x2: int) -> Quadrature:
         raise ValueError("the reference geometry e_o is inverted or degenerate (det J_o <= 0)")
     grad = np.einsum("qkI,eqIJ->eqkJ", ds, np.linalg.inv(J_o))
     dV = mesh.width_m * weight[None, :] * det_o
-    return Quadrature(x1, x2, s, grad, dV)
+    return Quadrature(x1, x2, s, np.ascontiguousarray(grad), np.ascontiguousarray(dV))
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,7 @@ class BeamModel:
     elastic_parts: tuple = field(repr=False)
     mass_matrix: NDArray = field(repr=False)
     gravity_force: NDArray = field(repr=False)
+    element_mass_matrices: NDArray = field(repr=False)  # (n_el, 12, 12)
 
     @property
     def n_dof(self) -> int:
@@ -105,7 +107,14 @@ def build_model(mesh: Mesh, material: Material, gravity_m_s2: ArrayLike = (0.0, 
         elastic_parts=parts,
         mass_matrix=assemble_matrix(mesh, M_el, sparse=False),
         gravity_force=assemble_vector(mesh, g_el),
+        element_mass_matrices=M_el,
     )
+
+
+def inertia_forces(model: BeamModel, qddot: NDArray) -> NDArray:
+    """M q'' for any batch (..., n_dof) -> (..., n_dof), element by element (cost linear in n_el)."""
+    a = model.mesh.gather(np.asarray(qddot))
+    return assemble_vector(model.mesh, np.einsum("eab,...eb->...ea", model.element_mass_matrices, a))
 
 
 # --- kinematics ---------------------------------------------------------------------------------
@@ -172,8 +181,18 @@ def element_elastic_forces(model: BeamModel, e_vec: NDArray) -> NDArray:
     return out
 
 
+def _compiled_path(q: NDArray) -> bool:
+    """Real (n_dof,) or (n_t, n_dof) inputs go to the compiled loops (compiled.py). The einsum
+    element kernels here stay the reference; they serve complex steps and deeper batches."""
+    return q.ndim in (1, 2) and q.dtype.kind == "f"
+
+
 def elastic_forces(model: BeamModel, q: NDArray) -> NDArray:
     """Generalized elastic forces Q_k(q): (..., n_dof) -> (..., n_dof)."""
+    q = np.asarray(q)
+    if _compiled_path(q):
+        parts = tuple((np.ascontiguousarray(D, float), quad.grad, quad.dV) for D, quad in model.elastic_parts)
+        return compiled.elastic_forces_batch(np.atleast_2d(q), parts).reshape(q.shape)
     return assemble_vector(model.mesh, element_elastic_forces(model, _vectors(model.mesh, q)))
 
 
@@ -233,6 +252,14 @@ def element_damping_forces(model: BeamModel, e_vec: NDArray, edot_vec: NDArray) 
 
 def damping_forces(model: BeamModel, q: NDArray, qdot: NDArray) -> NDArray:
     """Generalized Navier-Stokes damping forces Q_v(q, qdot): (..., n_dof) -> (..., n_dof)."""
+    q, qdot = np.asarray(q), np.asarray(qdot)
+    if _compiled_path(q) and qdot.shape == q.shape and qdot.dtype.kind == "f":
+        mat = model.material
+        Q = compiled.damping_forces_batch(
+            np.atleast_2d(q), np.atleast_2d(qdot), model.full.grad, model.full.dV,
+            mat.viscosity_pa_s, mat.bulk_viscosity_pa_s,
+        )
+        return Q.reshape(q.shape)
     mesh = model.mesh
     return assemble_vector(mesh, element_damping_forces(model, _vectors(mesh, q), _vectors(mesh, qdot)))
 
