@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# The scripted lab workflow on the bundled photos: photos -> shapes.json -> plan -> pressure schedule.
+#   bash examples/demo.sh [RUN_DIR]      (default RUN_DIR: runs/demo)
+# Exit codes are those of the msc commands: 0 ok, 1 bad input, 2 usage, 3 numerical failure.
+set -euo pipefail
+here="$(cd "$(dirname "$0")/.." && pwd)"
+run="${1:-runs/demo}"
+msc="${MSC:-$(command -v msc || echo "$here/.venv/bin/msc")}"
+photos="$here/sample_images/pneunet"
+
+mkdir -p "$run"
+"$msc" reconstruct "$photos" --length 0.112 --elements 8 --out "$run/shapes.json"
+cp "$photos/plan.yaml" "$run/plan.yaml"
+"$msc" control "$run/plan.yaml" --out "$run"
+echo "pressure schedule: $run/pressure.csv (time_s, pressure in Pa); logs: $run/run.rrd, $run/run.mcap"
