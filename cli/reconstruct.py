@@ -48,12 +48,28 @@ def reconstruct_command(
     fixed_end: Annotated[str, typer.Option("--fixed-end", help="Photos: left | right | top | bottom | auto.")] = "auto",
     color_range: Annotated[Optional[str], typer.Option("--color-range", metavar="H1,S1,V1:H2,S2,V2", help="Photos: HSV range of the body (default: automatic segmentation).")] = None,
     markers: Annotated[bool, typer.Option("--markers", help="Photos: use coloured dot markers at known material positions.")] = False,
+    no_log: Annotated[bool, typer.Option("--no-log", help="Write no reconstruct.rrd / reconstruct.mcap beside the output.")] = False,
 ) -> None:
-    import numpy as np
+    """Parse and check the options, open the logs beside OUT, and run extraction (for a folder) and
+    reconstruction; the logs are closed on every way out."""
+    from pipeline.record_files import open_recorders
 
-    from pipeline.reconstruct import ReconstructionError, reconstruct
-    from pipeline.record import NULL_RECORDER
-    from pipeline.shapes_io import InputFileError, read_points, write_shapes
+    inputs = sorted(p for p in input_path.iterdir() if p.is_file()) if input_path.is_dir() else (
+        [input_path] if input_path.is_file() else [])
+    _check_options(method, length, height, width, scale, marker_size, fixed_end, out)
+    if not input_path.exists():
+        _fail(f"{input_path}: no such file or folder", 2)
+    if no_log:
+        _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
+             color_range, markers, None)
+        return
+    with open_recorders(out.parent, inputs=inputs, name=f"{out.stem}_reconstruct") as recorder:
+        _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
+             color_range, markers, recorder)
+
+
+def _check_options(method, length, height, width, scale, marker_size, fixed_end, out) -> None:
+    import numpy as np
 
     method_key = method.strip().lower().replace("-", "_")
     if method_key not in ("auto", "least_squares", "mass_matrix"):
@@ -66,7 +82,16 @@ def reconstruct_command(
         raise typer.BadParameter(f"{fixed_end!r}; use left, right, top, bottom or auto", param_hint="--fixed-end")
     if out.exists() and out.is_dir():
         _fail(f"{out}: is a folder; --out must name a file such as shapes.json", 2)
-    recorder = NULL_RECORDER
+
+
+def _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
+         color_range, markers, recorder) -> None:
+    from pipeline.reconstruct import ReconstructionError, reconstruct
+    from pipeline.record import NULL_RECORDER
+    from pipeline.shapes_io import InputFileError, read_points, write_shapes
+
+    method_key = method.strip().lower().replace("-", "_")
+    recorder = NULL_RECORDER if recorder is None else recorder
 
     extraction = None
     if input_path.is_dir():

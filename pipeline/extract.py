@@ -1002,8 +1002,15 @@ def extract_folder(folder: Path, options: ExtractOptions = ExtractOptions(),
             spatial.append(spa)
             frame_index.append(np.full(len(mat), k))
             frames.append(FrameGeometry(path, f.centreline, arc, f.thickness, x1_line, f.outline, f.pleated))
+            recorder.image("extract/photo", img, frame=k)
+            recorder.image("extract/mask", (f.mask > 0).astype(np.uint8) * 255, frame=k)
+            recorder.lines("extract/photo/outline", [f.outline], frame=k)  # pixels, over the photo
+            recorder.lines("extract/photo/centreline", [f.centreline], frame=k)
             recorder.points("extract/points", spa, time_s=float(times[k]), frame=k)
             recorder.lines("extract/centreline", [to_world(f.centreline)], time_s=float(times[k]), frame=k)
+            recorder.values("extract/thickness", {
+                "image": path.name, "x1_m": x1_line.tolist(), "thickness_m": (f.thickness / px_per_m).tolist()},
+                frame=k)
         cloud = PointCloud(times, np.concatenate(frame_index), np.concatenate(material), np.concatenate(spatial),
                            None, str(folder))
         recorder.values("extract/summary", {

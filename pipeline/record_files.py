@@ -51,8 +51,9 @@ def open_recorders(
     inputs: Sequence[Path] = (),
     rrd: bool = True,
     mcap: bool = True,
+    name: str = "run",
 ) -> Iterator[Any]:
-    """Yield one recorder that writes ``out_dir/run.rrd`` and ``out_dir/run.mcap`` (either can be off).
+    """Yield one recorder that writes ``out_dir/<name>.rrd`` and ``out_dir/<name>.mcap`` (either can be off).
 
     The plan text, its sha256 and every input file's sha256 are stored first (MCAP metadata, and a
     static markdown document ``metadata/...`` in rerun). Both files are flushed and closed on every
@@ -70,13 +71,13 @@ def open_recorders(
         if mcap:
             from .record_mcap import McapRecorder
 
-            backends.append(McapRecorder(out_dir / MCAP_NAME))
+            backends.append(McapRecorder(out_dir / f"{name}.mcap"))
             if plan_path is not None:
                 backends[-1].attachment(Path(plan_path).name, Path(plan_path).read_bytes(), "application/yaml")
         if rrd:
             from .record_rerun import RerunRecorder
 
-            backends.append(RerunRecorder(out_dir / RRD_NAME, recording_id=info["msc.run"]["run_id"]))
+            backends.append(RerunRecorder(out_dir / f"{name}.rrd", recording_id=info["msc.run"]["run_id"]))
         for name, data in info.items():
             fan.metadata(name, data)
         yield fan
