@@ -123,7 +123,11 @@ def control(
         ("max |Q_ca| gradient dofs (N m)", s["max_actuation_gradient_dof_n_m"]),
     ]
     if "max_pressure_pa" in s:
-        rows.append(("max pressure (Pa)", s["max_pressure_pa"]))
+        rows += [
+            ("max pressure (Pa)", s["max_pressure_pa"]),
+            ("force share the pressure leaves unexplained", s.get("pressure_residual")),
+            ("pressure-only tracking error (m)", s.get("pressure_tracking_error_m")),
+        ]
     rows += [(f"time {k} (s)", v) for k, v in s["stage_seconds"].items()]
     width = max(len(k) for k, _ in rows)
     typer.echo(f"msc control {plan_path} -> {out}")
