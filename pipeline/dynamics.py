@@ -139,9 +139,7 @@ def integrate_reduced(
     M_ii = M[np.ix_(free, free)]
     M_ic = M[np.ix_(free, c)]
     scheme = GeneralizedAlpha(options.rho_inf)
-    am, af, gam, beta = scheme.alpha_m, scheme.alpha_f, scheme.gamma, scheme.beta
-    dq_da = dt * dt * beta * (1.0 - af) / (1.0 - am)
-    dv_da = dt * gam * (1.0 - af) / (1.0 - am)
+    dq_da, dv_da = scheme.newton_factors(dt)
     f_all, fd_all, fdd_all = constraints.evaluate(grid)
 
     q_full = np.array(constraints.initial_q, dtype=float)
@@ -173,9 +171,7 @@ def integrate_reduced(
         acc_new = acc.copy()
         converged, fresh, prev = False, False, np.inf
         for it in range(options.max_iterations):
-            a_new = ((1.0 - af) * acc_new + af * acc - am * a) / (1.0 - am)
-            x_new = x + dt * v + dt * dt * ((0.5 - beta) * a + beta * a_new)
-            v_new = v + dt * ((1.0 - gam) * a + gam * a_new)
+            x_new, v_new, _ = scheme.step(x, v, a, acc, acc_new, dt)
             r = residual(k, x_new, v_new, acc_new)
             if lu is None:
                 lu, fresh, updates = newton_matrix(), True, updates + 1
@@ -196,10 +192,8 @@ def integrate_reduced(
                 f"partially constrained step at t = {grid[k]:.6g} s did not converge in {options.max_iterations} "
                 "Newton iterations; reduce solver.time_step_s"
             )
-        a_new = ((1.0 - af) * acc_new + af * acc - am * a) / (1.0 - am)
-        x = x + dt * v + dt * dt * ((0.5 - beta) * a + beta * a_new)
-        v = v + dt * ((1.0 - gam) * a + gam * a_new)
-        acc, a = acc_new, a_new
+        x, v, a = scheme.step(x, v, a, acc, acc_new, dt)
+        acc = acc_new
         X.append(x.copy()), V.append(v.copy()), A_.append(acc.copy())
         if progress is not None:
             progress(grid[k])

@@ -161,6 +161,22 @@ class GeneralizedAlpha:
     def beta(self) -> float:
         return 0.25 * (self.gamma + 0.5) ** 2
 
+    def newton_factors(self, dt: float) -> tuple[float, float]:
+        """(dq/dq'', dq'/dq'') of one step: the weights of K_t and C_t in the Newton matrix."""
+        scale = (1.0 - self.alpha_f) / (1.0 - self.alpha_m)
+        return dt * dt * self.beta * scale, dt * self.gamma * scale
+
+    def step(self, q, v, a, acc, acc_new, dt: float):
+        """(q, q', a) at the new time from the old state and the new acceleration q'' = acc_new.
+
+        a is the acceleration-like variable: (1 - alpha_m) a_new + alpha_m a = (1 - alpha_f) acc_new + alpha_f acc.
+        """
+        am, af = self.alpha_m, self.alpha_f
+        a_new = ((1.0 - af) * acc_new + af * acc - am * a) / (1.0 - am)
+        q_new = q + dt * v + dt * dt * ((0.5 - self.beta) * a + self.beta * a_new)
+        v_new = v + dt * ((1.0 - self.gamma) * a + self.gamma * a_new)
+        return q_new, v_new, a_new
+
 
 def applied_forces(
     model: BeamModel, t: float, q: NDArray, v: NDArray, force_fn: ForceFunction | None, damping: bool, gravity: bool
@@ -205,9 +221,7 @@ def integrate(
     M = model.mass_matrix
     sparse = model.mesh.n_elements > SPARSE_THRESHOLD
     M_newton = sp.csr_array(M) if sparse else M
-    am, af, gam, beta = scheme.alpha_m, scheme.alpha_f, scheme.gamma, scheme.beta
-    dq_da = dt * dt * beta * (1.0 - af) / (1.0 - am)
-    dv_da = dt * gam * (1.0 - af) / (1.0 - am)
+    dq_da, dv_da = scheme.newton_factors(dt)
 
     grid = np.arange(n_steps + 1) * dt
     if output_times is None:
@@ -236,9 +250,7 @@ def integrate(
         t = grid[k]
         acc_new = acc.copy()
         for it in range(max_iterations):
-            a_new = ((1.0 - af) * acc_new + af * acc - am * a) / (1.0 - am)
-            q_new = q + dt * v + dt * dt * ((0.5 - beta) * a + beta * a_new)
-            v_new = v + dt * ((1.0 - gam) * a + gam * a_new)
+            q_new, v_new, _ = scheme.step(q, v, a, acc, acc_new, dt)
             Q = elastic_forces(model, q_new) + (model.gravity_force if gravity else 0.0)
             if damping:
                 Q = Q + damping_forces(model, q_new, v_new)
@@ -261,10 +273,8 @@ def integrate(
                 f"implicit step at t = {t:.6g} s did not converge in {max_iterations} Newton iterations; "
                 "reduce dt or check that the applied forces are finite"
             )
-        a_new = ((1.0 - af) * acc_new + af * acc - am * a) / (1.0 - am)
-        q = q + dt * v + dt * dt * ((0.5 - beta) * a + beta * a_new)
-        v = v + dt * ((1.0 - gam) * a + gam * a_new)
-        acc, a = acc_new, a_new
+        q, v, a = scheme.step(q, v, a, acc, acc_new, dt)
+        acc = acc_new
         keep(k)
         if progress is not None:
             progress(t)
