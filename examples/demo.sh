@@ -5,7 +5,9 @@
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 run="${1:-runs/demo}"
-msc="${MSC:-$(command -v msc || echo "$here/.venv/bin/msc")}"
+if [ -n "${MSC:-}" ]; then msc="$MSC"                      # an explicit msc executable
+elif [ -x "$here/.venv/bin/msc" ]; then msc="$here/.venv/bin/msc"   # the README's install
+else msc="$(command -v msc)"; fi
 photos="$here/sample_images/pneunet"
 
 mkdir -p "$run"

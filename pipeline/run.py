@@ -13,6 +13,7 @@ import json
 import os
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -86,10 +87,10 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
     out_dir.mkdir(parents=True, exist_ok=True)
     seconds: dict[str, float] = {}
 
-    def stage(name):
+    def stage(name, log=True):  # log=False: the stage function marks its own start and end
         class _Timed:
             def __enter__(self_inner):
-                self_inner.cm = recorder.stage(name)
+                self_inner.cm = recorder.stage(name) if log else nullcontext()
                 self_inner.cm.__enter__()
                 self_inner.t0 = time.perf_counter()
                 if progress:
@@ -187,7 +188,7 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
     # --- pressure (optional, pipeline/pressure.py) -------------------------------------------------
     extras = {}
     if plan.pressure is not None:
-        with stage("pressure"):
+        with stage("pressure", log=False):
             from pipeline.pressure import pressure_stage, write_pressure_outputs
 
             pressure = pressure_stage(
