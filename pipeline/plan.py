@@ -87,6 +87,9 @@ class KeyframesSpec(_Section):
     shapes: str  # a shapes.json (NodalFrames), relative to the plan file
     frames: list[int] | Literal["all"] = "all"
     times_s: list[float] | None = None  # default: evenly spaced over [0, duration_s]
+    # polar: spline lengths and angles of chords and gradients (no spurious shortening of a rotating
+    # body between keyframes); cartesian: spline the nodal coordinates component-wise
+    interpolation: Literal["polar", "cartesian"] = "polar"
 
 
 class MotionSpec(_Section):
@@ -157,6 +160,9 @@ class PressureSection(_Section):
     min_pa: float | None = None
     max_pa: float | None = None
     max_rate_pa_s: float | None = None
+    # euclidean: the paper's least squares |Q_sd - beta p| (Eq. 29); compliance: minimize the node
+    # displacement the unexplained force would cause, |S K^-1 (Q_sd - beta p)| (see docs/pressure.md)
+    weighting: Literal["euclidean", "compliance"] = "euclidean"
     forward_check: bool = True
 
 

@@ -39,7 +39,8 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from .ancf import ConvergenceError, GeneralizedAlpha, Mesh, integrate
-from .ancf.forces import BeamModel
+from .ancf.forces import BeamModel, element_elastic_tangent
+from .ancf.mesh import assemble_dense_batch
 from .ancf.shapes import gauss_legendre, shape_functions, shape_gradients
 from .artifacts import ActuationForces
 from .record import NULL_RECORDER
@@ -240,6 +241,23 @@ def bounded_pressures(
     return p
 
 
+def compliance_weighting(model: BeamModel, q: NDArray, free: NDArray) -> NDArray:
+    """W(t) = S K_ff(q(t))^-1 with S the node-position rows: (n_t, n_pos, n_free).
+
+    |W (Q_sd - beta p)| is the quasi-static node displacement (m) that the force the pressures leave
+    unexplained would cause, so minimizing it asks for the schedule that bends the body closest to
+    the plan, instead of the one closest in the mixed N / N m force norm of Eq. 29. The tangent
+    stiffness K of every sample is assembled in one batched call.
+    """
+    e_vec = model.mesh.gather(q).reshape(len(q), model.mesh.n_elements, 6, 2)
+    K = assemble_dense_batch(model.mesh, element_elastic_tangent(model, e_vec))[:, free][:, :, free]
+    positions = np.flatnonzero(free % 6 < 2)
+    selector = np.zeros((len(positions), len(free)))
+    selector[np.arange(len(positions)), positions] = 1.0
+    # S K^-1 = (K^-T S^T)^T, K symmetric: one batched solve with the selector as right-hand side
+    return np.swapaxes(np.linalg.solve(K, np.broadcast_to(selector.T, (len(q),) + selector.T.shape)), 1, 2)
+
+
 def relative_residual(beta: NDArray, p: NDArray, force: NDArray) -> tuple[NDArray, NDArray]:
     """Share of the force left unexplained: |Q - beta p| / |Q| per sample, and Q - beta p.
 
@@ -405,6 +423,7 @@ class PressureResult:
     residual_rms: float
     free_pressures_pa: NDArray  # (n_t, n_ch) unbounded least-squares solution
     layout: list = field(default_factory=list)
+    weighting: str = "euclidean"  # the least-squares norm: euclidean (Eq. 29) or compliance
     forward_times_s: NDArray | None = None
     forward_q: NDArray | None = None
     position_error_m: NDArray | None = None
@@ -515,13 +534,21 @@ def pressure_stage(
             raise ValueError(f"pressure.max_pa ({max_pa}) must be >= pressure.min_pa ({min_pa})")
         if rate is not None and not float(rate) > 0:
             raise ValueError(f"pressure.max_rate_pa_s must be positive, got {rate}")
-        p_free = least_squares_pressures(beta, force)
+        weighting = _field(section, "weighting", "euclidean")
+        if weighting not in ("euclidean", "compliance"):
+            raise ValueError(f"pressure.weighting must be 'euclidean' or 'compliance', got {weighting!r}")
+        A, b = beta, force
+        if weighting == "compliance":
+            W = compliance_weighting(model, q, free)
+            A, b = W @ beta, np.einsum("tpd,td->tp", W, force)
+        p_free = least_squares_pressures(A, b)
         if min_pa is None and max_pa is None and rate is None:
             p = p_free
         else:
-            p = bounded_pressures(beta, force, times, min_pa, max_pa, rate, free_solution=p_free)
-        residual, unexplained = relative_residual(beta, p, force)
-        total = float(np.sum(force**2))
+            p = bounded_pressures(A, b, times, min_pa, max_pa, rate, free_solution=p_free)
+        # the residual in the norm of the fit: the force (euclidean) or the displacement (compliance)
+        residual, unexplained = relative_residual(A, p, b)
+        total = float(np.sum(b**2))
         overall = math.sqrt(float(np.sum(unexplained**2)) / total) if total > 0 else 0.0
         dts = np.diff(times)
         rate_hz = float(1.0 / np.median(dts)) if len(dts) else 0.0
@@ -556,7 +583,7 @@ def pressure_stage(
             times_s=times, channel_names=layout.channel_names, pressures_pa=p, mode=layout.mode,
             bounds={"min_pa": min_pa, "max_pa": max_pa, "max_rate_pa_s": rate}, sample_rate_hz=rate_hz,
             residual=residual, pressure_residual=overall, residual_rms=float(np.sqrt(np.mean(residual**2))),
-            free_pressures_pa=p_free, layout=layout.description, **fwd,
+            free_pressures_pa=p_free, layout=layout.description, weighting=weighting, **fwd,
         )
         recorder.values("pressure/summary", pressure_summary(result))
     return result
@@ -581,6 +608,7 @@ def pressure_summary(result: PressureResult) -> dict:
         "pressure_final_error_m": num(result.final_error_m),
         "pressure_gradient_error": num(result.max_gradient_error),
         "pressure_mode": result.mode,
+        "pressure_weighting": result.weighting,
         "pressure_channels": list(result.channel_names),
     }
 
@@ -616,11 +644,12 @@ def write_pressure_outputs(result: PressureResult, out_dir: Path, plots: bool = 
         "units": "Pa",
         "time_units": "s",
         "mode": result.mode,
+        "weighting": result.weighting,
         "bounds": result.bounds,
         "sample_rate_hz": result.sample_rate_hz,
         "n_samples": int(len(result.times_s)),
         "layout": result.layout,
-        "residual_definition": "|Q_sd - beta p| / |Q_sd| per sample; pressure_residual = ratio of norms over the run",
+        "residual_definition": "|Q_sd - beta p| / |Q_sd| per sample (weighting compliance: |S K^-1 (Q_sd - beta p)| / |S K^-1 Q_sd|); pressure_residual = ratio of norms over the run",
         "sign_convention": "chambers: p > 0 inflates the cavity; face patches: p > 0 pushes into the body",
         "forward_message": result.forward_message,
         **summary,

@@ -9,9 +9,11 @@ Two kinds of f:
   (R sin theta_i, -R (1 - cos theta_i)); f(t) = f(0) + p(t/T) (f_final - f(0)), where the gradient
   increments are those of Eq. 33 (``follow``), Eq. 34 (``keep_taper``) or Eq. 35 (``straighten``),
   added to the reference gradients (for the straight beam all three coincide);
-* keyframes (frames of a shapes.json) joined by a quintic B-spline (scipy make_interp_spline, k=5,
+* keyframes (frames of a shapes.json) joined by quintic B-splines (scipy make_interp_spline, k=5,
   C4) with f' = f'' = 0 at both ends (rest to rest); with two keyframes this is the minimum-jerk
-  quintic. Derivatives are the spline's exact derivatives.
+  quintic. ``interpolation: polar`` (default) splines the length and angle of every element chord
+  and gradient vector (rotation-aware, see _PolarKeyframeLaw); ``cartesian`` splines the nodal
+  coordinates themselves. Derivatives are exact (spline derivatives and the chain rule).
 
 Time profiles p(tau), tau = t/T clipped to [0, 1] (the motion holds after T):
 paper_quadratic tau^2 (the paper's (t/T)^2: starts at rest with a finite acceleration 2/T^2),
@@ -75,6 +77,76 @@ class _SplineLaw:
         moving = ((t >= 0.0) & (t <= self.t_end))[:, None]
         s = self.spline
         return s(tc), np.where(moving, s(tc, 1), 0.0), np.where(moving, s(tc, 2), 0.0)
+
+
+def _rest_to_rest_spline(times: NDArray, values: NDArray):
+    """Quintic interpolating B-spline (C4) with f' = f'' = 0 at both ends; values (n_k, m)."""
+    zero = [(1, np.zeros(values.shape[1])), (2, np.zeros(values.shape[1]))]
+    return make_interp_spline(times, values, k=5, bc_type=(zero, zero))
+
+
+def _polar(v: NDArray) -> tuple[NDArray, NDArray]:
+    """Length and unwrapped angle over the keyframes of 2-vectors v (n_k, m, 2) -> (n_k, m) each."""
+    return np.linalg.norm(v, axis=-1), np.unwrap(np.arctan2(v[..., 1], v[..., 0]), axis=0)
+
+
+def _from_polar(rho, phi) -> tuple[NDArray, NDArray, NDArray]:
+    """v, v', v'' (n_t, m, 2) of v = rho (cos phi, sin phi) from (value, d/dt, d2/dt2) tuples of rho, phi."""
+    (r, r1, r2), (a, a1, a2) = rho, phi
+    u = np.stack([np.cos(a), np.sin(a)], -1)
+    n = np.stack([-np.sin(a), np.cos(a)], -1)  # d u / d phi
+    v = r[..., None] * u
+    v1 = r1[..., None] * u + (r * a1)[..., None] * n
+    v2 = (r2 - r * a1**2)[..., None] * u + (2.0 * r1 * a1 + r * a2)[..., None] * n
+    return v, v1, v2
+
+
+@dataclass(frozen=True)
+class _PolarKeyframeLaw:
+    """Keyframes of the whole body interpolated in polar form, rest to rest, exact derivatives.
+
+    Component-wise splines of rotating vectors shrink them between keyframes (a vector turning by
+    90 degrees passes through 71 % of its length), which prescribes a spurious compression of the
+    body; for a slender actuator that exceeds its buckling strain, the tangent stiffness along the
+    planned motion turns indefinite and the open-loop forward check diverges. Here the length and
+    angle of every element chord r_{j+1} - r_j, of every r_x and of every r_y are splined instead
+    (quintic, C4, f' = f'' = 0 at both ends) and node positions are the root position plus the
+    chords, so lengths and stretches vary monotonically between keyframes that agree on them.
+    keyframes: (n_k, n_dof) full nodal coordinates; dofs: the constrained ones.
+    """
+
+    root: object  # spline of the root node position (n_k, 2)
+    chords: tuple  # (length spline, angle spline) of the element chords (n_k, n_el)
+    gradients: tuple  # (length spline, angle spline) of [r_x, r_y] of every node (n_k, 2 n_nodes)
+    dofs: NDArray
+    n_nodes: int
+    t_end: float
+
+    @classmethod
+    def build(cls, times: NDArray, keyframes: NDArray, dofs: NDArray, t_end: float) -> "_PolarKeyframeLaw":
+        e = keyframes.reshape(len(keyframes), -1, 3, 2)  # (n_k, node, [r, r_x, r_y], xy)
+        chord_len, chord_ang = _polar(np.diff(e[:, :, 0], axis=1))
+        grad_len, grad_ang = _polar(e[:, :, 1:].reshape(len(keyframes), -1, 2))
+        fit = lambda v: _rest_to_rest_spline(times, v)  # noqa: E731
+        return cls(fit(e[:, 0, 0]), (fit(chord_len), fit(chord_ang)), (fit(grad_len), fit(grad_ang)),
+                   np.asarray(dofs), e.shape[1], float(t_end))
+
+    def __call__(self, t: NDArray):
+        tc = np.clip(t, 0.0, self.t_end)
+        moving = ((t >= 0.0) & (t <= self.t_end)).astype(float)
+
+        def ev(spline):  # value, first and second derivative (zero outside [0, T]: the motion holds)
+            return spline(tc), spline(tc, 1) * moving[:, None], spline(tc, 2) * moving[:, None]
+
+        root = ev(self.root)  # 3 x (n_t, 2)
+        chord = _from_polar(ev(self.chords[0]), ev(self.chords[1]))  # 3 x (n_t, n_el, 2)
+        grads = _from_polar(ev(self.gradients[0]), ev(self.gradients[1]))  # 3 x (n_t, 2 n_nodes, 2)
+        out = []
+        for r0, d, g in zip(root, chord, grads):
+            r = np.concatenate([r0[:, None, :], r0[:, None, :] + np.cumsum(d, axis=1)], axis=1)
+            q = np.concatenate([r[:, :, None, :], g.reshape(len(t), self.n_nodes, 2, 2)], axis=2)
+            out.append(q.reshape(len(t), -1)[:, self.dofs])
+        return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -220,14 +292,13 @@ def build_constraints(plan: Plan, mesh: Mesh, keyframes: NodalFrames | None = No
         times = np.linspace(0.0, T, len(idx)) if kf.times_s is None else np.asarray(kf.times_s, float)
         if len(times) != len(idx):
             raise ValueError(f"motion.keyframes.times_s has {len(times)} times for {len(idx)} frames")
-        values = keyframes.q[idx][:, dofs]
-        # k = 5 needs 2 boundary conditions per end: rest to rest (f' = f'' = 0).
-        zero = [(1, np.zeros(len(dofs))), (2, np.zeros(len(dofs)))]
-        k = 5 if len(idx) >= 2 else 3
-        spline = make_interp_spline(times, values, k=k, bc_type=(zero, zero))
-        law = _SplineLaw(spline, T)
-        initial[dofs] = values[0]
-        text = f"{len(idx)} keyframes, quintic spline, rest to rest"
+        if np.any(np.diff(times) <= 0.0):
+            raise ValueError("motion.keyframes.times_s must increase")
+        if kf.interpolation == "polar":
+            law = _PolarKeyframeLaw.build(times, keyframes.q[idx], dofs, T)
+        else:
+            law = _SplineLaw(_rest_to_rest_spline(times, keyframes.q[idx][:, dofs]), T)
+        text = f"{len(idx)} keyframes, quintic spline ({kf.interpolation}), rest to rest"
     initial[dofs] = law(np.array([0.0]))[0][0]
     initial.setflags(write=False)
     dofs.setflags(write=False)

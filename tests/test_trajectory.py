@@ -59,7 +59,8 @@ def test_profiles_end_conditions():
     assert np.allclose(p, [0, 1]) and np.allclose(dp, [0, 2]) and np.allclose(ddp, 2)
 
 
-def test_keyframes_quintic_spline_interpolates_rest_to_rest(tmp_path):
+@pytest.mark.parametrize("interpolation", ["polar", "cartesian"])
+def test_keyframes_quintic_spline_interpolates_rest_to_rest(tmp_path, interpolation):
     plan0 = parse_plan(BASE.replace("PROFILE", "paper_quadratic"))
     mesh = build_mesh(plan0)
     arc = build_constraints(plan0, mesh)
@@ -68,7 +69,8 @@ def test_keyframes_quintic_spline_interpolates_rest_to_rest(tmp_path):
     q[:, arc.dofs] = arc.evaluate(times)[0]
     shapes = {"times_s": times.tolist(), "q": q.tolist(), "n_elements": 8, "length_m": 0.5, "height_m": 0.2}
     (tmp_path / "shapes.json").write_text(json.dumps(shapes))
-    text = BASE.replace("quarter_circle: {radius_m: 0.25, gradients: follow}", "keyframes: {shapes: shapes.json}")
+    text = BASE.replace("quarter_circle: {radius_m: 0.25, gradients: follow}",
+                        f"keyframes: {{shapes: shapes.json, interpolation: {interpolation}}}")
     plan = parse_plan(text.replace("PROFILE", "paper_quadratic"), tmp_path / "plan.yaml")
     cons = build_constraints(plan, mesh)
     f, fd, fdd = cons.evaluate(np.linspace(0, 0.01, 4))  # keyframes evenly spaced by default
@@ -81,3 +83,33 @@ def test_keyframes_quintic_spline_interpolates_rest_to_rest(tmp_path):
                                atol=1e-6 * np.abs(cons.evaluate(t)[1]).max())
     np.testing.assert_allclose((cons.evaluate(t + h)[1] - cons.evaluate(t - h)[1]) / (2 * h), cons.evaluate(t)[2],
                                atol=1e-5 * np.abs(cons.evaluate(t)[2]).max())
+
+
+def test_polar_keyframes_turn_a_rigid_body_without_shortening_it(tmp_path):
+    """Two keyframes: the straight beam, and the same beam turned rigidly by 90 degrees about its root.
+    Polar interpolation keeps every chord length and gradient norm at all times (a rigid rotation);
+    component-wise interpolation shrinks them to cos(45 deg) = 0.707 half-way."""
+    plan0 = parse_plan(BASE.replace("PROFILE", "paper_quadratic"))
+    mesh = build_mesh(plan0)
+    e0 = mesh.reference.reshape(-1, 3, 2)
+    turn = np.array([[0.0, 1.0], [-1.0, 0.0]])  # -90 degrees (bending down)
+    e1 = e0 @ turn.T
+    q = np.stack([e0.ravel(), e1.ravel()])
+    shapes = {"times_s": [0.0, 0.01], "q": q.tolist(), "n_elements": 8, "length_m": 0.5, "height_m": 0.2}
+    (tmp_path / "shapes.json").write_text(json.dumps(shapes))
+    t = np.linspace(0.0, 0.01, 11)
+    lengths = {}
+    for interpolation in ("polar", "cartesian"):
+        text = BASE.replace("quarter_circle: {radius_m: 0.25, gradients: follow}",
+                            f"keyframes: {{shapes: shapes.json, interpolation: {interpolation}}}")
+        plan = parse_plan(text.replace("PROFILE", "paper_quadratic") + "constraints: positions_and_gradients\n",
+                          tmp_path / "plan.yaml")
+        cons = build_constraints(plan, mesh)
+        full = np.repeat(mesh.reference[None], len(t), 0)
+        full[:, cons.dofs] = cons.evaluate(t)[0]
+        e = full.reshape(len(t), -1, 3, 2)
+        lengths[interpolation] = (np.linalg.norm(np.diff(e[:, :, 0], axis=1), axis=-1) / (0.5 / 8),
+                                  np.linalg.norm(e[:, :, 1:], axis=-1))
+    for ratio in lengths["polar"]:
+        np.testing.assert_allclose(ratio, 1.0, atol=1e-12)
+    assert lengths["cartesian"][1][5].min() == pytest.approx(np.sqrt(0.5), abs=1e-9)

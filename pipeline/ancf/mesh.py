@@ -156,3 +156,18 @@ def assemble_matrix(mesh: Mesh, element_matrices: NDArray, sparse: bool | None =
     out = np.zeros((mesh.n_dof, mesh.n_dof), dtype=element_matrices.dtype)
     np.add.at(out, (dofs[:, :, None], dofs[:, None, :]), element_matrices)
     return out
+
+
+def assemble_dense_batch(mesh: Mesh, element_matrices: NDArray) -> NDArray:
+    """Dense global matrices of a batch: (n_t, n_elements, 12, 12) -> (n_t, n_dof, n_dof).
+
+    Even and odd elements are added in two passes, so no two blocks of one pass overlap and plain
+    fancy-index addition is exact.
+    """
+    n_t = element_matrices.shape[0]
+    out = np.zeros((n_t, mesh.n_dof, mesh.n_dof), dtype=element_matrices.dtype)
+    dofs = mesh.element_dofs
+    for parity in (0, 1):  # two passes, not a loop over elements
+        sel = slice(parity, None, 2)
+        out[:, dofs[sel][:, :, None], dofs[sel][:, None, :]] += element_matrices[:, sel]
+    return out

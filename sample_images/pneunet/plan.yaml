@@ -20,6 +20,7 @@ output: {sample_interval_s: 1.0e-4}
 solver: {time_step_s: 2.0e-4, rho_inf: 0.5, forward_check: true}
 pressure:
   mode: shared               # one supply line feeds every chamber
+  weighting: compliance      # fit the pressure that bends the body closest to the photos (docs/pressure.md)
   # one cavity per element in the pleated (top, +x2) half of the body, as in the paper's Fig. 5
   chambers:
     - {x1_start_m: 0.0014, x1_end_m: 0.0126, offset_m: 0.0038, height_m: 0.0046}
