@@ -55,6 +55,9 @@ COARSE_STEP_PX = 2.0
 DENSE_STEP_PX = 1.0
 #: Step (px) of the normal and ray profiles.
 PROFILE_STEP_PX = 1.0
+#: Smoothing (px) of the binary --color-range mask: its pixel staircase must not tilt the edge directions
+#: that tell a long side from an end face.
+HSV_EDGE_SIGMA_PX = 1.5
 
 
 class ExtractionError(ValueError):
@@ -277,7 +280,7 @@ class Segmenter:
         if self.color_range is not None:
             hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
             low, high = (np.asarray(c, np.uint8) for c in self.color_range)
-            return cv2.GaussianBlur(cv2.inRange(hsv, low, high).astype(np.float32) / 255.0, (0, 0), 0.7)
+            return cv2.GaussianBlur(cv2.inRange(hsv, low, high).astype(np.float32) / 255.0, (0, 0), HSV_EDGE_SIGMA_PX)
         f = self._feature(cv2.cvtColor(img, cv2.COLOR_BGR2LAB).astype(np.float32), self.name)
         return cv2.GaussianBlur(f, (0, 0), 0.7)
 
@@ -757,16 +760,74 @@ def _smooth_profile(x: NDArray, window: int, margin: int) -> NDArray:
 
 # --- scale and markers -----------------------------------------------------------------------------
 def aruco_scale(img: NDArray, marker_size_m: float) -> float | None:
-    """px per m from the side length of the first ArUco DICT_4X4_50 marker found, or None."""
+    """px per m from the side length of the first ArUco DICT_4X4_50 marker found, or None.
+
+    The detector's corners lie on the pixel boundary of its thresholded contour (up to half a pixel
+    inside the printed square, 1-2% of a 50 px marker); the four outer edges are therefore re-found at
+    sub-pixel precision (``_refine_square``) and the side is the mean distance between their corners.
+    """
     aruco = cv2.aruco
     dictionary = aruco.getPredefinedDictionary(getattr(aruco, ARUCO_DICTIONARY))
-    corners, ids, _ = aruco.ArucoDetector(dictionary, aruco.DetectorParameters()).detectMarkers(
-        cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
-    if ids is None or not len(ids):
+    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    detector = aruco.ArucoDetector(dictionary, aruco.DetectorParameters())
+    # sensor noise breaks the marker's outline in the adaptive threshold now and then (2 in 12 rendered
+    # photos of a 64 px marker); a lightly smoothed copy finds it then
+    for candidate in (gray, cv2.GaussianBlur(gray, (0, 0), 1.0), cv2.medianBlur(gray, 3)):
+        corners, ids, _ = detector.detectMarkers(candidate)
+        if ids is not None and len(ids):
+            break
+    else:
         return None
-    c = corners[0].reshape(4, 2)
+    c = _refine_square(gray.astype(np.float32), corners[0].reshape(4, 2).astype(float))
     sides = np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)
     return float(sides.mean() / marker_size_m)
+
+
+def _refine_square(gray: NDArray, corners: NDArray, passes: int = 3) -> NDArray:
+    """Sub-pixel corners (4, 2) of a dark printed square on a light margin, from its four edges.
+
+    Along each side (its middle 70%, 1 px apart) the grey profile across the edge crosses half-way
+    between the dark inside and the light outside; a straight line fitted to these crossings is the
+    edge, and adjacent edges meet at the corners. The profile reaches 0.7 module (1/6 side) each way,
+    so it stays on the black border inside and on the quiet zone outside.
+    """
+    c = np.asarray(corners, float)
+    for _ in range(passes):
+        side = float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
+        reach = float(np.clip(0.7 * side / 6, 1.5, 8.0))
+        offsets = np.arange(-reach, reach + 1e-9, 0.25)
+        centre = c.mean(axis=0)
+        lines = []
+        for k in range(4):
+            a, b = c[k], c[(k + 1) % 4]
+            d = _unit(b - a)
+            n = np.array([-d[1], d[0]])
+            if float(n @ (0.5 * (a + b) - centre)) < 0:
+                n = -n  # outward
+            length = float(np.linalg.norm(b - a))
+            along = np.arange(0.15 * length, 0.85 * length, 1.0)
+            pts = a + along[:, None] * d  # (m, 2)
+            prof = _sample(gray, pts[:, None, :] + offsets[None, :, None] * n[None, None, :])  # (m, k)
+            level = 0.5 * (prof[:, :3].mean(axis=1) + prof[:, -3:].mean(axis=1))
+            # first rise above the local half level from the dark side (the crossing is "exit from dark")
+            t = _first_exit(-(prof - level[:, None]) + 0.0, 0.0, offsets)
+            ok = np.isfinite(t) & (prof[:, -3:].mean(axis=1) - prof[:, :3].mean(axis=1) > 20)
+            if ok.sum() < 3:
+                return c
+            edge = pts[ok] + t[ok, None] * n
+            mid = edge.mean(axis=0)
+            _, _, vt = np.linalg.svd(edge - mid)
+            lines.append((mid, vt[0]))
+        new = []
+        for k in range(4):  # corner k is where edge k-1 (into it) meets edge k (out of it)
+            (p1, d1), (p2, d2) = lines[k - 1], lines[k]
+            m = np.array([d1, -d2]).T
+            if abs(np.linalg.det(m)) < 1e-6:
+                return c
+            u = np.linalg.solve(m, p2 - p1)
+            new.append(p1 + u[0] * d1)
+        c = np.array(new)
+    return c
 
 
 def _read_markers(folder: Path) -> NDArray:

@@ -134,7 +134,10 @@ def rectangle(x0, y0, x1, y1) -> np.ndarray:
 
 
 def photo(cam: Camera, body: list[np.ndarray], clamp: list[np.ndarray], body_bgr, rng: np.random.Generator,
-          shadow_px=(7, 9)) -> np.ndarray:
+          shadow_px=(7, 9), dots: list[np.ndarray] = (), dot_bgr=(60, 170, 40),
+          paper: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """One photo. dots: polygons (world m) painted on the body in dot_bgr; paper: (coverage, reflectance)
+    of a printed sheet lying flat on the board (``marker_layer``)."""
     h, w = cam.height, cam.width
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     # lighting: a linear ramp (brighter top-left) and a vignette
@@ -142,6 +145,9 @@ def photo(cam: Camera, body: list[np.ndarray], clamp: list[np.ndarray], body_bgr
     light *= 1 - 0.25 * (((xx - w / 2) / w) ** 2 + ((yy - h / 2) / h) ** 2)
     background = np.array([205, 212, 215], np.float32)  # a pale grey board (BGR)
     img = background[None, None, :] * light[..., None]
+    if paper is not None:  # a printed sheet flat on the board: lit like the board, no shadow of its own
+        cover, value = paper
+        img = img * (1 - cover[..., None]) + (value * light)[..., None]
     body_alpha = cam.coverage(body)
     # soft shadow of the body and the clamp on the board
     shadow = cv2.GaussianBlur(np.maximum(body_alpha, cam.coverage(clamp)), (0, 0), 6)
@@ -150,6 +156,9 @@ def photo(cam: Camera, body: list[np.ndarray], clamp: list[np.ndarray], body_bgr
     # the body: coloured silicone with a shading gradient along the image
     shade = (0.85 + 0.2 * light)[..., None]
     img = img * (1 - body_alpha[..., None]) + np.asarray(body_bgr, np.float32) * shade * body_alpha[..., None]
+    if dots:
+        dot_alpha = cam.coverage(dots)[..., None]
+        img = img * (1 - dot_alpha) + np.asarray(dot_bgr, np.float32) * shade * dot_alpha
     # the clamp (dark steel) in front of everything at the fixed end
     clamp_alpha = cam.coverage(clamp)[..., None]
     img = img * (1 - clamp_alpha) + np.array([38, 36, 34], np.float32) * light[..., None] * clamp_alpha
@@ -199,6 +208,90 @@ def clamp_shapes(half_height_m: float, depth_m: float, mount_to_m: float) -> lis
     """A clamp block just left of x = 0 (the body's root face touches it) and a mount bar to the image edge."""
     a = half_height_m
     return [rectangle(-depth_m, -a, 0.0, a), rectangle(mount_to_m, -0.25 * a, -depth_m, 0.25 * a)]
+
+
+# --- optional extras: an ArUco marker for the scale, coloured dots for marker mode -------------------
+ARUCO_DICTIONARY = "DICT_4X4_50"  # the dictionary pipeline.extract looks for
+
+
+def marker_layer(cam: Camera, side_m: float, centre_m, angle_deg: float = 0.0, marker_id: int = 7,
+                 quiet_modules: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """An ArUco DICT_4X4_50 marker printed on white paper, lying flat in the body's plane.
+
+    side_m is the side of the black square (the marker's 6 x 6 modules, border included), the size
+    ``--marker-size`` is given. Returns (coverage (h, w) in [0, 1], premultiplied reflectance (h, w)
+    in grey levels) of the sheet, area-true like ``Camera.coverage``.
+    """
+    aruco = cv2.aruco
+    dictionary = aruco.getPredefinedDictionary(getattr(aruco, ARUCO_DICTIONARY))
+    module_px = 40
+    bits = aruco.generateImageMarker(dictionary, marker_id, 6 * module_px, borderBits=1)
+    q = int(round(quiet_modules * module_px))
+    sheet = np.pad(bits, q, constant_values=255).astype(np.float32)
+    n = sheet.shape[0]
+    sheet_m = side_m * n / (6 * module_px)
+    value = np.where(sheet > 127, 240.0, 22.0).astype(np.float32)  # paper white, printed black (grey levels)
+    c, s = np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))
+    rot = np.array([[c, -s], [s, c]])
+
+    def hi(xy_edge):  # sheet edge coordinates (x right, y down, 0..n) -> supersampled image px
+        local = (np.asarray(xy_edge, float) / n - 0.5) * sheet_m * np.array([1.0, -1.0])
+        world = np.asarray(centre_m, float) + local @ rot.T
+        return (cam.to_px(world) + 0.5) * SUPERSAMPLE - 0.5
+
+    src = np.array([[0, 0], [n, 0], [0, n]], np.float32) - 0.5  # pixel-centre coordinates of the corners
+    dst = hi(np.array([[0, 0], [n, 0], [0, n]])).astype(np.float32)
+    m = cv2.getAffineTransform(src, dst)
+    size = (cam.width * SUPERSAMPLE, cam.height * SUPERSAMPLE)
+    cover_hi = cv2.warpAffine(np.ones_like(value), m, size, flags=cv2.INTER_LINEAR, borderValue=0.0)
+    value_hi = cv2.warpAffine(value, m, size, flags=cv2.INTER_LINEAR, borderValue=0.0)
+    shape = (cam.width, cam.height)
+    return (cv2.resize(cover_hi, shape, interpolation=cv2.INTER_AREA),
+            cv2.resize(value_hi, shape, interpolation=cv2.INTER_AREA))
+
+
+def dot_polygons(mesh: Mesh, q: np.ndarray, x1_m, radius_m: float, x2_m: float = 0.0, n: int = 48) -> list[np.ndarray]:
+    """Round dots painted on the body at material points (x1, x2): material circles through the field."""
+    phi = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return [position_at(mesh, q, a + radius_m * np.cos(phi), x2_m + radius_m * np.sin(phi)) for a in x1_m]
+
+
+def render_quarter_circle(folder: Path, ext: str = "png", frames=range(6), body_bgr=(40, 110, 225),
+                          marker_size_m: float | None = None, marker_centre_m=(0.58, -0.365),
+                          marker_angle_deg: float = 12.0, dots_x1_m=None, dot_radius_m: float = 0.012,
+                          dot_bgr=(60, 170, 40), seed: int = 20210) -> Path:
+    """The quarter-circle set (Sect. 9.2, Eq. 33) with optional extras, written to `folder`.
+
+    marker_size_m: an ArUco DICT_4X4_50 marker of that side lies flat beside the body (bottom right);
+    dots_x1_m: coloured dots on the centre line (x2 = 0) at those material x1 (m), listed in
+    ``markers.csv``; frames: indices into t = 0, 2, ..., 10 ms. Deterministic for a given seed.
+    ``camera.json`` states the true scale; the extras are recorded there too.
+    """
+    folder = Path(folder)
+    rng = np.random.default_rng(seed)
+    mesh = Mesh.straight(8, 0.5, 0.2, 0.015)
+    cam = Camera((640, 480), 800.0, (110.0, 130.0))
+    times = (np.arange(6) * 0.002)[list(frames)]
+    qs = [quarter_circle_q(mesh, t) for t in times]
+    clamp = clamp_shapes(0.13, 0.05, -0.3)
+    paper = None if marker_size_m is None else marker_layer(cam, marker_size_m, marker_centre_m, marker_angle_deg)
+    imgs = []
+    for q in qs:
+        drawn = natural_speed(mesh, q)
+        dots = [] if dots_x1_m is None else dot_polygons(mesh, drawn, dots_x1_m, dot_radius_m)
+        imgs.append(photo(cam, [body_polygon(mesh, drawn)], clamp, body_bgr, rng, dots=dots, dot_bgr=dot_bgr,
+                          paper=paper))
+    desc = "paper Sect. 9.2: straight beam bent to a quarter circle (Eq. 33, R1 = 0.25 m, T = 10 ms)"
+    write_set(folder, mesh, times, qs, cam, imgs, ext, desc)
+    camera = json.loads((folder / "camera.json").read_text())
+    if marker_size_m is not None:
+        camera["aruco"] = {"dictionary": ARUCO_DICTIONARY, "side_m": marker_size_m, "centre_m": list(marker_centre_m),
+                           "angle_deg": marker_angle_deg}
+    if dots_x1_m is not None:
+        write_atomic(folder / "markers.csv", ("x1\n" + "".join(f"{a:.6g}\n" for a in dots_x1_m)).encode())
+        camera["dots"] = {"x1_m": [float(a) for a in dots_x1_m], "radius_m": dot_radius_m, "bgr": list(dot_bgr)}
+    write_atomic(folder / "camera.json", (json.dumps(camera, indent=1) + "\n").encode())
+    return folder
 
 
 def render_all() -> None:
