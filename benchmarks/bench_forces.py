@@ -6,7 +6,9 @@ Times (median of repeats, wall clock) one evaluation of elastic + damping forces
 Jacobians (elastic_tangent, damping_matrix, damping_stiffness) at a generic deformed configuration
 with a nonzero velocity, for 8, 64 and 512 elements of the paper's beam (Poisson split, plane
 stress, mu = 3e4 Pa s). Then the batched Q_k + Q_v for 10001 configurations of an 8-element mesh
-(one inverse-dynamics trajectory sampled at 10 kHz for 1 s).
+(one inverse-dynamics trajectory sampled at 10 kHz for 1 s): as elastic_forces + damping_forces
+(two compiled passes) and as internal_forces (one fused pass: F once per point, the Poisson part at
+the middle points of the 5 x 3 rule), and the fused pass per sample and element for larger meshes.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from pipeline.ancf import (
     elastic_forces,
     elastic_tangent,
 )
+from pipeline.ancf.forces import internal_forces
 
 
 def median_time(fn, repeats: int) -> float:
@@ -76,9 +79,20 @@ def main() -> None:
     repeats = max(1, args.repeats // 2)
     t_b = median_time(lambda: elastic_forces(model, q) + damping_forces(model, q, v), repeats)
     one = median_time(lambda: elastic_forces(model, q[0]) + damping_forces(model, q[0], v[0]), args.repeats)
+    t_fused = median_time(lambda: internal_forces(model, q, v), repeats)
+    one_fused = median_time(lambda: internal_forces(model, q[0], v[0]), args.repeats)
     print()
     print(f"batched Q_k + Q_v, {n_samples} configurations x 8 elements: {1e3 * t_b:.1f} ms "
           f"({1e6 * t_b / n_samples:.2f} us per configuration; one unbatched call: {1e6 * one:.1f} us)")
+    print(f"fused internal_forces, same batch: {1e3 * t_fused:.1f} ms ({1e6 * t_fused / n_samples:.2f} us per "
+          f"configuration, {t_b / t_fused:.2f}x; one unbatched call: {1e6 * one_fused:.1f} us)")
+    print("fused internal_forces per sample and element (15 points, threads over samples):")
+    for n, n_t in ((32, 2001), (128, 1001), (512, 251)):
+        mesh = Mesh.straight(n, 0.5, 0.2, 0.015)
+        model = build_model(mesh, material)
+        q, v = state(mesh, n_t)
+        t = median_time(lambda: internal_forces(model, q, v), repeats)
+        print(f"  {n:4d} elements x {n_t:5d} samples: {1e9 * t / (n * n_t):7.1f} ns")
 
 
 if __name__ == "__main__":

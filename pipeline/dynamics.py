@@ -28,12 +28,11 @@ from numpy.typing import NDArray
 from .ancf import ConvergenceError, GeneralizedAlpha, integrate
 from .ancf.forces import (
     BeamModel,
-    damping_forces,
     damping_matrix,
     damping_stiffness,
-    elastic_forces,
     elastic_tangent,
     inertia_forces,
+    internal_forces,
 )
 from .artifacts import ActuationForces
 from .record import NULL_RECORDER
@@ -53,10 +52,8 @@ class InverseOptions:
 def applied_forces_batch(model: BeamModel, q: NDArray, qdot: NDArray | None = None) -> NDArray:
     """Q_e = Q_k + Q_v + Q_g at configurations (n_t, n_dof) -> (n_t, n_dof) (no Q_v if qdot is None)."""
     q = np.atleast_2d(q)
-    Q = elastic_forces(model, q) + model.gravity_force
-    mat = model.material
-    if qdot is not None and (mat.viscosity_pa_s or mat.bulk_viscosity_pa_s):
-        Q = Q + damping_forces(model, q, np.atleast_2d(qdot))
+    Q = internal_forces(model, q, None if qdot is None else np.atleast_2d(qdot))  # one pass for Q_k + Q_v
+    Q += model.gravity_force
     return Q
 
 
@@ -70,14 +67,39 @@ def _complement(n_dof: int, *taken: NDArray) -> NDArray:
 
 def prescribed_state(constraints: Constraints, times_s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """q, q', q'' (n_t, n_dof) with the constrained dofs from f and the rest at the initial state."""
+    return _prescribed_state(constraints, times_s)[:3]
+
+
+def _columns(dofs: NDArray):
+    """Column index for (n_t, n_dof) arrays: a sorted run of dofs (the usual case, every dof but the
+    clamped root) as a slice (a view, no scatter/gather copy), anything else as the index array."""
+    d = np.asarray(dofs, dtype=int)
+    if d.size and d[-1] - d[0] + 1 == d.size and np.array_equal(d, np.arange(d[0], d[-1] + 1)):
+        return slice(int(d[0]), int(d[-1]) + 1)
+    return d
+
+
+def _prescribed_state(constraints: Constraints, times_s: NDArray):
+    """prescribed_state and f (n_t, n_c) itself (so that the constraint residual needs no second f)."""
     f, fd, fdd = constraints.evaluate(times_s)
     n_t = len(times_s)
-    q = np.repeat(np.asarray(constraints.initial_q)[None, :], n_t, axis=0)
-    qd = np.zeros_like(q)
-    qdd = np.zeros_like(q)
-    c = constraints.dofs
-    q[:, c], qd[:, c], qdd[:, c] = f, fd, fdd
-    return q, qd, qdd
+    q0 = np.asarray(constraints.initial_q, dtype=float)
+    cols = _columns(constraints.dofs)
+    q = np.empty((n_t, q0.size), dtype=np.result_type(q0, f))
+    q[:] = q0
+    qd = np.zeros(q.shape, dtype=np.result_type(q0, fd))
+    qdd = np.zeros(q.shape, dtype=np.result_type(q0, fdd))
+    q[:, cols], qd[:, cols], qdd[:, cols] = f, fd, fdd
+    return q, qd, qdd, f
+
+
+def _lu_solve(lu_piv: tuple[NDArray, NDArray], b: NDArray) -> NDArray:
+    """sla.lu_solve(lu_piv, b) without its wrapper: the same LAPACK getrs call (~15 us less per call)."""
+    lu, piv = lu_piv
+    x, info = sla.lapack.dgetrs(lu, piv, b)
+    if info:
+        raise ValueError(f"illegal value in argument {-info} of the LAPACK getrs call")
+    return x
 
 
 def _hermite5(t0, t1, y0, v0, a0, y1, v1, a1, t):
@@ -175,12 +197,12 @@ def integrate_reduced(
             r = residual(k, x_new, v_new, acc_new)
             if lu is None:
                 lu, fresh, updates = newton_matrix(), True, updates + 1
-            da = -sla.lu_solve(lu, r, check_finite=False)
+            da = -_lu_solve(lu, r)
             step = np.linalg.norm(da) * dq_da
             total += 1
             if not fresh and it >= 2 and step > 0.5 * prev:
                 lu, fresh, updates = newton_matrix(), True, updates + 1  # slow contraction: refresh
-                da = -sla.lu_solve(lu, r, check_finite=False)
+                da = -_lu_solve(lu, r)
                 step = np.linalg.norm(da) * dq_da
             acc_new = acc_new + da
             prev = step
@@ -208,13 +230,25 @@ def _resample(sol: ReducedSolution, constraints: Constraints, free: NDArray, tim
     t = sol.t
     k = np.clip(np.searchsorted(t, times_s, side="right") - 1, 0, len(t) - 2)
     on_grid = np.abs(t[k] - times_s) <= 1e-12 * max(1.0, t[-1])
-    y, v, a = _hermite5(
-        t[k], t[k + 1], sol.q[k][:, free], sol.qdot[k][:, free], sol.qddot[k][:, free],
-        sol.q[k + 1][:, free], sol.qdot[k + 1][:, free], sol.qddot[k + 1][:, free], times_s,
-    )
-    y[on_grid], v[on_grid], a[on_grid] = sol.q[k[on_grid]][:, free], sol.qdot[k[on_grid]][:, free], sol.qddot[k[on_grid]][:, free]
-    q[:, free], qd[:, free], qdd[:, free] = y, v, a
+    # free columns first on the integration grid (few rows), then the rows of the output times
+    X, V, A = sol.q[:, free], sol.qdot[:, free], sol.qddot[:, free]
+    y, v, a = _hermite5(t[k], t[k + 1], X[k], V[k], A[k], X[k + 1], V[k + 1], A[k + 1], times_s)
+    k_on = k[on_grid]
+    y[on_grid], v[on_grid], a[on_grid] = X[k_on], V[k_on], A[k_on]
+    _set_columns(q, free, y), _set_columns(qd, free, v), _set_columns(qdd, free, a)
     return q, qd, qdd
+
+
+def _set_columns(target: NDArray, cols: NDArray, values: NDArray) -> None:
+    """target[:, cols] = values for (n_t, n_dof) arrays; sorted distinct cols take np.place (5x faster
+    than the fancy-index scatter: row-major order of the masked entries = the order of values)."""
+    cols = np.asarray(cols, dtype=int)
+    if cols.size > 1 and np.all(np.diff(cols) > 0) and target.flags.c_contiguous:
+        mask = np.zeros(target.shape[1], dtype=bool)
+        mask[cols] = True
+        np.place(target, np.broadcast_to(mask, target.shape), np.ascontiguousarray(values, dtype=target.dtype))
+    else:
+        target[:, cols] = values
 
 
 # --- the inverse solve ----------------------------------------------------------------------------
@@ -236,8 +270,9 @@ def inverse_dynamics(
         raise ValueError("driving constraints and supports overlap; drop the support dofs from the constraints")
     free = _complement(n_dof, c, support_dofs)
     fully = free.size == 0
+    f = None
     if fully:
-        q, qd, qdd = prescribed_state(constraints, times_s)
+        q, qd, qdd, f = _prescribed_state(constraints, times_s)
     else:
         sol = integrate_reduced(model, constraints, support_dofs, float(times_s[-1]), options, progress)
         q, qd, qdd = _resample(sol, constraints, free, times_s)
@@ -246,13 +281,21 @@ def inverse_dynamics(
             "newton_iterations": sol.newton_iterations, "newton_matrix_updates": sol.matrix_updates,
         })
     # First block row of Eq. 7: C_q^T lambda = Q_e - M q'' (C_q = selection).
-    lam = applied_forces_batch(model, q, qd if options.damping else None) - inertia_forces(model, qdd)
+    lam = applied_forces_batch(model, q, qd if options.damping else None)
+    lam -= inertia_forces(model, qdd)
+    cols = _columns(c)
     actuation = np.zeros((len(times_s), n_dof))
-    actuation[:, c] = -lam[:, c]
-    residual = float(np.max(np.abs(constraints.residual(times_s, q)))) if c.size else 0.0
+    multipliers = lam[:, cols].copy()
+    actuation[:, cols] = -multipliers
+    if not c.size:
+        residual = 0.0
+    elif f is None:
+        residual = float(np.max(np.abs(constraints.residual(times_s, q))))
+    else:  # C_s = q[c] - f(t) with the f just evaluated (Constraints.residual would evaluate it again)
+        residual = float(np.max(np.abs(q[:, cols] - f)))
     return ActuationForces(
         times_s=times_s, q=q, qdot=qd, qddot=qdd, constrained_dofs=c, support_dofs=support_dofs,
-        multipliers=lam[:, c], support_reactions=lam[:, support_dofs], actuation=actuation,
+        multipliers=multipliers, support_reactions=lam[:, support_dofs], actuation=actuation,
         fully_constrained=fully, constraint_residual=residual,
     )
 

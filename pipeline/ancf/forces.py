@@ -80,6 +80,8 @@ class BeamModel:
     mass_matrix: NDArray = field(repr=False)
     gravity_force: NDArray = field(repr=False)
     element_mass_matrices: NDArray = field(repr=False)  # (n_el, 12, 12)
+    #: what the one-pass compiled kernel needs (see fused_layout), or None: use the separate kernels
+    fused_layout: tuple | None = field(default=None, repr=False)
 
     @property
     def n_dof(self) -> int:
@@ -108,12 +110,16 @@ def build_model(mesh: Mesh, material: Material, gravity_m_s2: ArrayLike = (0.0, 
         mass_matrix=assemble_matrix(mesh, M_el, sparse=False),
         gravity_force=assemble_vector(mesh, g_el),
         element_mass_matrices=M_el,
+        fused_layout=fused_layout(mesh, full, parts),
     )
 
 
 def inertia_forces(model: BeamModel, qddot: NDArray) -> NDArray:
     """M q'' for any batch (..., n_dof) -> (..., n_dof), element by element (cost linear in n_el)."""
-    a = model.mesh.gather(np.asarray(qddot))
+    qddot = np.asarray(qddot)
+    if _compiled_path(qddot):
+        return compiled.inertia_forces_batch(np.atleast_2d(qddot), model.element_mass_matrices).reshape(qddot.shape)
+    a = model.mesh.gather(qddot)
     return assemble_vector(model.mesh, np.einsum("eab,...eb->...ea", model.element_mass_matrices, a))
 
 
@@ -187,13 +193,88 @@ def _compiled_path(q: NDArray) -> bool:
     return q.ndim in (1, 2) and q.dtype.kind == "f"
 
 
+def fused_layout(mesh: Mesh, full: Quadrature, parts: tuple):
+    """(D_all, D_mid, dV_mid, n_x2) for the one-pass compiled kernel, or None if the rules do not line up.
+
+    The elastic parts must be D on the full rule (plain GCM), or D0 on the full rule plus D - D0 on
+    n_x1 x 1 points that are the middle (x2 = 0) points of the full rule's x1-major columns
+    (index i1 * n_x2 + n_x2 // 2, build_quadrature): the 3-point rule through the height contains
+    x2 = 0, so the Poisson part reuses F there with its own weights dV_mid (e, n_x1).
+    """
+    if parts[0][1] is not full:
+        return None
+    D_all = parts[0][0]
+    if len(parts) == 1:
+        return D_all, None, None, 1
+    if len(parts) != 2:
+        return None
+    D_mid, quad = parts[1]
+    n_q, n_x1 = full.x1.size, quad.x1.size
+    if quad.x2.size != n_x1 or n_q % n_x1:
+        return None
+    n_x2 = n_q // n_x1
+    mid = n_x2 // 2
+    tol = 1e-12 * max(mesh.element_length_m, mesh.height_m)
+    if (
+        n_x2 % 2 == 0
+        or np.abs(quad.x2).max() > tol
+        or np.abs(full.x1[mid::n_x2] - quad.x1).max() > tol
+        or np.abs(full.x2[mid::n_x2] - quad.x2).max() > tol
+        or np.abs(full.x1.reshape(n_x1, n_x2) - quad.x1[:, None]).max() > tol
+    ):
+        return None
+    return D_all, D_mid, quad.dV, n_x2
+
+
+def _fused(model: BeamModel, q: NDArray, qdot: NDArray | None, elastic: bool):
+    """One compiled pass for Q_k (if elastic) + Q_v (if qdot is given), or None if the rules do not line up."""
+    layout = model.fused_layout
+    if layout is None:
+        return None
+    D_all, D_mid, dV_mid, n_x2 = layout
+    if not elastic:
+        D_all, D_mid, dV_mid = None, None, None
+    mat = model.material
+    Q = compiled.internal_forces_batch(
+        np.atleast_2d(q), None if qdot is None else np.atleast_2d(qdot), model.full.grad, model.full.dV,
+        D_all, D_mid, dV_mid, n_x2, mat.viscosity_pa_s, mat.bulk_viscosity_pa_s,
+    )
+    return Q.reshape(q.shape)
+
+
 def elastic_forces(model: BeamModel, q: NDArray) -> NDArray:
     """Generalized elastic forces Q_k(q): (..., n_dof) -> (..., n_dof)."""
     q = np.asarray(q)
     if _compiled_path(q):
+        Q = _fused(model, q, None, elastic=True)
+        if Q is not None:
+            return Q
         parts = tuple((np.ascontiguousarray(D, float), quad.grad, quad.dV) for D, quad in model.elastic_parts)
         return compiled.elastic_forces_batch(np.atleast_2d(q), parts).reshape(q.shape)
     return assemble_vector(model.mesh, element_elastic_forces(model, _vectors(model.mesh, q)))
+
+
+def internal_forces(model: BeamModel, q: NDArray, qdot: NDArray | None) -> NDArray:
+    """Q_k(q) + Q_v(q, qdot): (..., n_dof) -> (..., n_dof), one compiled pass over the full rule.
+
+    qdot None (or a material without viscosity) gives Q_k alone. Real (n_dof,) or (n_t, n_dof)
+    inputs take the fused kernel (compiled.internal_forces_batch); anything else, or quadrature
+    rules that do not line up, the separate kernels.
+    """
+    q = np.asarray(q)
+    mat = model.material
+    if qdot is not None and not (mat.viscosity_pa_s or mat.bulk_viscosity_pa_s):
+        qdot = None
+    if qdot is not None:
+        qdot = np.asarray(qdot)
+        if qdot.shape != q.shape:
+            raise ValueError(f"q {q.shape} and qdot {qdot.shape} must have the same shape")
+    if _compiled_path(q) and (qdot is None or qdot.dtype.kind == "f"):
+        Q = _fused(model, q, qdot, elastic=True)
+        if Q is not None:
+            return Q
+    Q = elastic_forces(model, q)
+    return Q if qdot is None else Q + damping_forces(model, q, qdot)
 
 
 def strain_energy(model: BeamModel, q: NDArray) -> NDArray:
@@ -254,6 +335,9 @@ def damping_forces(model: BeamModel, q: NDArray, qdot: NDArray) -> NDArray:
     """Generalized Navier-Stokes damping forces Q_v(q, qdot): (..., n_dof) -> (..., n_dof)."""
     q, qdot = np.asarray(q), np.asarray(qdot)
     if _compiled_path(q) and qdot.shape == q.shape and qdot.dtype.kind == "f":
+        Q = _fused(model, q, qdot, elastic=False)
+        if Q is not None:
+            return Q
         mat = model.material
         Q = compiled.damping_forces_batch(
             np.atleast_2d(q), np.atleast_2d(qdot), model.full.grad, model.full.dV,
