@@ -46,7 +46,8 @@ def _open_recorder(no_log: bool, out_dir: Path, plan_path: Path, inputs: dict):
         from pipeline.record_files import open_recorders
     except ImportError:
         return NullRecorder()
-    return open_recorders(out_dir, plan_path, [Path(p) for p in inputs.values()])
+    # a missing input is reported by the stage that reads it, with what to do; hash only what exists
+    return open_recorders(out_dir, plan_path, [Path(p) for p in inputs.values() if Path(p).is_file()])
 
 
 def _fmt(v) -> str:

@@ -63,9 +63,16 @@ def reconstruct_command(
         _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
              color_range, markers, None)
         return
-    with open_recorders(out.parent, inputs=inputs, name=f"{out.stem}_reconstruct") as recorder:
-        _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
-             color_range, markers, recorder)
+    name = f"{out.stem}_reconstruct"
+    try:
+        with open_recorders(out.parent, inputs=inputs, name=name) as recorder:
+            _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
+                 color_range, markers, recorder)
+    except typer.Exit as exc:
+        if exc.exit_code:  # bad input: leave nothing behind, not even the logs of the failed attempt
+            for suffix in (".rrd", ".mcap"):
+                (out.parent / f"{name}{suffix}").unlink(missing_ok=True)
+        raise
 
 
 def _check_options(method, length, height, width, scale, marker_size, fixed_end, out) -> None:
