@@ -152,7 +152,8 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
             # solve the inverse problem on the step grid too (linear interpolation would bias the check).
             n_fwd = max(1, int(np.ceil(T / f_opts.time_step_s - 1e-9)))
             grid = np.linspace(0.0, T, n_fwd + 1)
-            k = np.searchsorted(times, grid).clip(0, len(times) - 1)
+            # shifted by the tolerance: a grid time one ulp above its sample must find that sample
+            k = np.searchsorted(times, grid - 1e-12 * T).clip(0, len(times) - 1)
             on_samples = np.all(np.abs(times[k] - grid) <= 1e-12 * T)
             source = actuation if on_samples else inverse_dynamics(model, constraints, supports, grid, options)
             tracking = forward_check(model, source, supports, f_opts, recorder, fraction("forward", T))

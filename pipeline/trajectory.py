@@ -259,7 +259,7 @@ def load_nodal_frames(path: str | Path) -> NodalFrames:
             length_m=float(data["length_m"]), height_m=float(data["height_m"]),
             width_m=data.get("width_m"), method=str(data.get("method", "")),
         )
-    except (KeyError, TypeError, ValueError) as exc:
+    except (AttributeError, KeyError, TypeError, ValueError) as exc:  # AttributeError: not a JSON object
         raise ValueError(f"{path} is not a shapes file (times_s, q, n_elements, length_m, height_m): {exc}") from None
 
 

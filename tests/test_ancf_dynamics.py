@@ -121,3 +121,18 @@ def test_paper_beam_first_frequency_matches_plane_stress_fe(n):
 
     _, _, omega, _ = clamped_modes(Mesh.straight(n, 0.5, 0.2, 0.015), Material())
     assert omega[0] / (2.0 * np.pi) == pytest.approx(natural_frequencies_hz(BeamProblem(), 40, 16)[0], rel=0.01)
+
+
+@pytest.mark.parametrize("times", [[0.0, 0.002, 0.004], [-0.002, 0.002], [0.002, 0.006], [0.001]])
+def test_output_times_must_lie_on_the_step_grid_inside_the_run(times):
+    """Output times off the grid, before t = 0 (once stored silently as the last step) or after
+    t_end are rejected; times on the grid are returned exactly."""
+    model = build_model(Mesh.straight(1, 0.5, 0.2, 0.015), Material())
+    mesh = model.mesh
+    run = lambda out: integrate(model, mesh.reference, np.zeros(mesh.n_dof), 0.004, 0.002, clamped_dofs(0),  # noqa: E731
+                                output_times=np.array(out))
+    if times == [0.0, 0.002, 0.004]:
+        np.testing.assert_allclose(run(times).t, times)
+    else:
+        with pytest.raises(ValueError, match="output_times must lie on the integration step grid"):
+            run(times)

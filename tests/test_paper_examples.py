@@ -111,3 +111,28 @@ def test_run_outputs_and_log(runs):
         assert (out / png).stat().st_size > 1000
     assert {"trajectory/constraints", "inverse/multipliers", "inverse/actuation", "forward/tracking_error_m"} <= set(rec.paths("series"))
     assert [r.data for r in rec.records if r.kind == "stage" and r.path == "inverse"] == ["start", "end"]
+
+
+def test_forward_check_reuses_the_inverse_samples_when_its_steps_are_samples(tmp_path, monkeypatch):
+    """Forward steps of 10 ms on samples every 0.2 ms (T = 30 ms): the step times lie on the samples
+    (linspace puts some one ulp above them), so the inverse problem is solved once, not twice."""
+    import pipeline.run
+    from pipeline.plan import parse_plan
+
+    plan = parse_plan(
+        "body: {length_m: 0.5, height_m: 0.2, width_m: 0.015, elements: 2}\n"
+        "motion: {duration_s: 0.03, quarter_circle: {radius_m: 0.25, gradients: follow}}\n"
+        "output: {sample_interval_s: 2.0e-4, plots: false, csv: false}\n"
+        "solver: {time_step_s: 1.0e-2}\n"
+    )
+    calls = []
+    real = pipeline.run.inverse_dynamics
+
+    def counting(model, constraints, supports, times, *args, **kwargs):
+        calls.append(len(times))
+        return real(model, constraints, supports, times, *args, **kwargs)
+
+    monkeypatch.setattr(pipeline.run, "inverse_dynamics", counting)
+    result = run_plan(plan, tmp_path)
+    assert calls == [151]
+    assert result.tracking is not None and len(result.tracking.times_s) == 4

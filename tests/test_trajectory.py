@@ -113,3 +113,13 @@ def test_polar_keyframes_turn_a_rigid_body_without_shortening_it(tmp_path):
     for ratio in lengths["polar"]:
         np.testing.assert_allclose(ratio, 1.0, atol=1e-12)
     assert lengths["cartesian"][1][5].min() == pytest.approx(np.sqrt(0.5), abs=1e-9)
+
+
+@pytest.mark.parametrize("content", ["[1, 2]", '{"frames": [1, 2], "n_elements": 1, "length_m": 1, "height_m": 1}'])
+def test_a_shapes_file_that_is_not_an_object_is_a_named_error(tmp_path, content):
+    from pipeline.trajectory import load_nodal_frames
+
+    path = tmp_path / "shapes.json"
+    path.write_text(content)
+    with pytest.raises(ValueError, match="shapes.json is not a shapes file"):
+        load_nodal_frames(path)

@@ -228,7 +228,11 @@ def integrate(
         out_index = np.arange(n_steps + 1)
     else:
         out_index = np.rint(np.asarray(output_times) / dt).astype(int)
-        if np.any(np.abs(out_index * dt - output_times) > 1e-9 * max(t_end, 1.0)) or out_index.max() > n_steps:
+        if (
+            np.any(np.abs(out_index * dt - output_times) > 1e-9 * max(t_end, 1.0))
+            or out_index.max() > n_steps
+            or out_index.min() < 0  # a negative index would silently store the last step
+        ):
             raise ValueError("output_times must lie on the integration step grid")
     store = np.zeros(n_steps + 1, dtype=bool)
     store[out_index] = True
