@@ -80,7 +80,7 @@ class BeamModel:
     mass_matrix: NDArray = field(repr=False)
     gravity_force: NDArray = field(repr=False)
     element_mass_matrices: NDArray = field(repr=False)  # (n_el, 12, 12)
-    #: what the one-pass compiled kernel needs (see fused_layout), or None: use the separate kernels
+    #: what the one-pass compiled kernel needs (see fused_layout), or None: use the einsum reference kernels
     fused_layout: tuple | None = field(default=None, repr=False)
 
     @property
@@ -249,8 +249,6 @@ def elastic_forces(model: BeamModel, q: NDArray) -> NDArray:
         Q = _fused(model, q, None, elastic=True)
         if Q is not None:
             return Q
-        parts = tuple((np.ascontiguousarray(D, float), quad.grad, quad.dV) for D, quad in model.elastic_parts)
-        return compiled.elastic_forces_batch(np.atleast_2d(q), parts).reshape(q.shape)
     return assemble_vector(model.mesh, element_elastic_forces(model, _vectors(model.mesh, q)))
 
 
@@ -259,7 +257,7 @@ def internal_forces(model: BeamModel, q: NDArray, qdot: NDArray | None) -> NDArr
 
     qdot None (or a material without viscosity) gives Q_k alone. Real (n_dof,) or (n_t, n_dof)
     inputs take the fused kernel (compiled.internal_forces_batch); anything else, or quadrature
-    rules that do not line up, the separate kernels.
+    rules that do not line up, the einsum reference kernels.
     """
     q = np.asarray(q)
     mat = model.material
@@ -338,12 +336,6 @@ def damping_forces(model: BeamModel, q: NDArray, qdot: NDArray) -> NDArray:
         Q = _fused(model, q, qdot, elastic=False)
         if Q is not None:
             return Q
-        mat = model.material
-        Q = compiled.damping_forces_batch(
-            np.atleast_2d(q), np.atleast_2d(qdot), model.full.grad, model.full.dV,
-            mat.viscosity_pa_s, mat.bulk_viscosity_pa_s,
-        )
-        return Q.reshape(q.shape)
     mesh = model.mesh
     return assemble_vector(mesh, element_damping_forces(model, _vectors(mesh, q), _vectors(mesh, qdot)))
 
