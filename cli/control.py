@@ -85,6 +85,10 @@ def control(
     except PlanError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(EXIT_INPUT) from None
+    except UnicodeDecodeError as exc:
+        typer.echo(f"error: cannot read plan {plan_path}: not UTF-8 text (byte {exc.start}); save it as UTF-8 YAML",
+                   err=True)
+        raise typer.Exit(EXIT_INPUT) from None
     progress = _Progress(quiet)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -102,6 +106,9 @@ def control(
         raise typer.Exit(EXIT_NUMERICAL) from None
     except (ValueError, FileNotFoundError) as exc:
         typer.echo(f"error: {plan_path}: {exc}", err=True)
+        raise typer.Exit(EXIT_INPUT) from None
+    except OSError as exc:  # a run folder that cannot be written (read-only, full disk)
+        typer.echo(f"error: {exc.filename or out}: {exc.strerror or exc}; give --out a writable folder", err=True)
         raise typer.Exit(EXIT_INPUT) from None
     except FloatingPointError as exc:
         typer.echo(f"error: numerical failure: {exc}", err=True)

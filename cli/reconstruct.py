@@ -27,10 +27,15 @@ def _fail(message: str, code: int = 1) -> None:
 def _parse_color_range(text: str):
     try:
         low, high = text.split(":")
-        return tuple(tuple(int(v) for v in part.split(",")) for part in (low, high))
+        bounds = tuple(tuple(int(v) for v in part.split(",")) for part in (low, high))
     except ValueError:
-        raise typer.BadParameter(f"expected H1,S1,V1:H2,S2,V2 (e.g. 35,60,40:85,255,255), got {text!r}",
-                                 param_hint="--color-range") from None
+        bounds = None
+    # OpenCV's HSV ranges: h 0-179, s and v 0-255
+    if bounds is None or any(len(b) != 3 or not (0 <= b[0] <= 179 and 0 <= b[1] <= 255 and 0 <= b[2] <= 255)
+                             for b in bounds):
+        raise typer.BadParameter(f"expected H1,S1,V1:H2,S2,V2 with h in 0-179 and s, v in 0-255 "
+                                 f"(e.g. 35,60,40:85,255,255), got {text!r}", param_hint="--color-range")
+    return bounds
 
 
 @app.command("reconstruct", help="Fit ANCF nodal coordinates (positions and gradients) to measured points "
@@ -39,7 +44,7 @@ def reconstruct_command(
     input_path: Annotated[Path, typer.Argument(metavar="INPUT", help="Point file (.csv, .npz, .json) or a folder of photos.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Output shapes.json (msc.shapes/1).")] = Path("shapes.json"),
     elements: Annotated[int, typer.Option("--elements", "-n", min=1, help="Number of ANCF elements.")] = 8,
-    length: Annotated[Optional[float], typer.Option("--length", help="Body length L in m (from the JSON file or the photos if omitted).")] = None,
+    length: Annotated[Optional[float], typer.Option("--length", help="Body length L in m (from a .json/.npz file or the photos if omitted).")] = None,
     height: Annotated[Optional[float], typer.Option("--height", help="Body height H in m (default: from the file, or the rest thickness in the photos).")] = None,
     width: Annotated[Optional[float], typer.Option("--width", help="Out-of-plane width in m (recorded only).")] = None,
     method: Annotated[str, typer.Option("--method", help="auto | least-squares | mass-matrix (Eq. 18 with the exact mass matrix).")] = "auto",
@@ -48,7 +53,7 @@ def reconstruct_command(
     fixed_end: Annotated[str, typer.Option("--fixed-end", help="Photos: left | right | top | bottom | auto.")] = "auto",
     color_range: Annotated[Optional[str], typer.Option("--color-range", metavar="H1,S1,V1:H2,S2,V2", help="Photos: HSV range of the body (default: automatic segmentation).")] = None,
     markers: Annotated[bool, typer.Option("--markers", help="Photos: use coloured dot markers at known material positions.")] = False,
-    no_log: Annotated[bool, typer.Option("--no-log", help="Write no reconstruct.rrd / reconstruct.mcap beside the output.")] = False,
+    no_log: Annotated[bool, typer.Option("--no-log", help="Write no <OUT stem>_reconstruct.rrd / .mcap logs beside the output.")] = False,
 ) -> None:
     """Parse and check the options, open the logs beside OUT, and run extraction (for a folder) and
     reconstruction; the logs are closed on every way out."""
@@ -57,6 +62,8 @@ def reconstruct_command(
     inputs = sorted(p for p in input_path.iterdir() if p.is_file()) if input_path.is_dir() else (
         [input_path] if input_path.is_file() else [])
     _check_options(method, length, height, width, scale, marker_size, fixed_end, out)
+    if color_range:
+        _parse_color_range(color_range)  # a bad range is a usage error before any log is opened
     if not input_path.exists():
         _fail(f"{input_path}: no such file or folder", 2)
     if no_log:
@@ -65,13 +72,20 @@ def reconstruct_command(
         return
     name = f"{out.stem}_reconstruct"
     try:
-        with open_recorders(out.parent, inputs=inputs, name=name) as recorder:
-            _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
-                 color_range, markers, recorder)
+        try:
+            with open_recorders(out.parent, inputs=inputs, name=name) as recorder:
+                _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
+                     color_range, markers, recorder)
+        except OSError as exc:  # the logs cannot be opened, written or closed (e.g. a read-only folder)
+            _fail(f"{exc.filename or out.parent}: {exc.strerror or exc} (opening the logs beside {out}); "
+                  "give --out in a writable folder, or --no-log")
     except typer.Exit as exc:
         if exc.exit_code:  # bad input: leave nothing behind, not even the logs of the failed attempt
             for suffix in (".rrd", ".mcap"):
-                (out.parent / f"{name}{suffix}").unlink(missing_ok=True)
+                try:
+                    (out.parent / f"{name}{suffix}").unlink(missing_ok=True)
+                except OSError:  # e.g. out.parent is a file: there is nothing to remove
+                    pass
         raise
 
 
@@ -89,6 +103,8 @@ def _check_options(method, length, height, width, scale, marker_size, fixed_end,
         raise typer.BadParameter(f"{fixed_end!r}; use left, right, top, bottom or auto", param_hint="--fixed-end")
     if out.exists() and out.is_dir():
         _fail(f"{out}: is a folder; --out must name a file such as shapes.json", 2)
+    if out.parent.exists() and not out.parent.is_dir():
+        _fail(f"{out.parent}: is a file, not a folder; give --out as FOLDER/shapes.json", 2)
 
 
 def _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,

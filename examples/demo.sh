@@ -7,7 +7,7 @@ here="$(cd "$(dirname "$0")/.." && pwd)"
 run="${1:-runs/demo}"
 if [ -n "${MSC:-}" ]; then msc="$MSC"                      # an explicit msc executable
 elif [ -x "$here/.venv/bin/msc" ]; then msc="$here/.venv/bin/msc"   # the README's install
-else msc="$(command -v msc)"; fi
+else msc="$(command -v msc)" || { echo "demo.sh: no msc command found; install msc (see README) or set MSC" >&2; exit 1; }; fi
 photos="$here/sample_images/pneunet"
 
 mkdir -p "$run"

@@ -158,8 +158,12 @@ def list_frames(folder: Path) -> tuple[list[Path], NDArray, bool]:
         raise ExtractionError(f"{folder}: not a folder; give the folder that holds the photos")
     table = folder / "frames.csv"
     if table.is_file():
-        with open(table, newline="") as fh:
-            rows = list(csv.DictReader(fh))
+        try:
+            with open(table, newline="", encoding="utf-8-sig") as fh:
+                rows = list(csv.DictReader(fh))
+        except (OSError, UnicodeDecodeError, csv.Error) as exc:
+            raise ExtractionError(f"{table}: cannot be read as CSV ({exc}); save it as UTF-8 text with columns "
+                                  "image,time") from None
         if not rows or "image" not in rows[0]:
             raise ExtractionError(f"{table}: needs an 'image' column (and optionally 'time' in s), one row per photo")
         images, times = [], []
@@ -173,6 +177,8 @@ def list_frames(folder: Path) -> tuple[list[Path], NDArray, bool]:
                     times.append(float(row["time"]))
                 except ValueError:
                     raise ExtractionError(f"{table}: row {k + 1} time {row['time']!r} is not a number (s)") from None
+                if not np.isfinite(times[-1]):
+                    raise ExtractionError(f"{table}: row {k + 1} time {row['time']!r} is not a finite number (s)")
         if times and len(times) != len(images):
             raise ExtractionError(f"{table}: give a time for every row or for none")
         if times:
@@ -835,11 +841,11 @@ def _read_markers(folder: Path) -> NDArray:
     if not table.is_file():
         raise ExtractionError(f"{folder}: marker mode needs markers.csv with an x1 column (m along the rest body), "
                               "one row per dot")
-    with open(table, newline="") as fh:
-        rows = list(csv.DictReader(fh))
     try:
+        with open(table, newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.DictReader(fh))
         x1 = np.sort(np.array([float(r["x1"]) for r in rows]))
-    except (KeyError, ValueError):
+    except (OSError, UnicodeDecodeError, csv.Error, KeyError, TypeError, ValueError):
         raise ExtractionError(f"{table}: needs a numeric x1 column (m), one row per dot") from None
     return x1
 
@@ -1046,6 +1052,9 @@ def extract_folder(folder: Path, options: ExtractOptions = ExtractOptions(),
         height_px = float(np.median(rest.thickness[first] - slope * rest_arc[first]))
         height_m = height_px / px_per_m
         marker_x1 = _read_markers(folder) if options.markers else None
+        if marker_x1 is not None and len(marker_x1) and not (marker_x1[0] > 0 and marker_x1[-1] < length_m):
+            raise ExtractionError(f"{folder / 'markers.csv'}: x1 = {marker_x1[0]:g} .. {marker_x1[-1]:g} must lie "
+                                  f"inside the body, 0 < x1 < L = {length_m:g} m (x1 in m from the fixed end)")
         frames, material, spatial, frame_index = [], [], [], []
         rest_x1 = rest_arc / rest_arc[-1] * length_m
         for k, (path, img, f) in enumerate(zip(images, pictures, found)):

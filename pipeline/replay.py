@@ -20,6 +20,7 @@ import numpy as np
 
 from .record import Record
 from .record_mcap import SCENE_PREFIX, STAGE_TOPIC, read_mcap
+from .shapes_io import _new_file_mode
 
 
 class ReplayError(Exception):
@@ -181,16 +182,27 @@ def write_csv(path: str | Path, names: Sequence[str], times_s: np.ndarray, value
     _atomic_write(path, ("\n".join(lines) + "\n").encode())
 
 
+def _cannot_write(path: Path, exc: OSError) -> ReplayError:
+    what = "is a folder" if path.is_dir() else f"cannot be written ({exc.strerror or exc})"
+    return ReplayError(f"{path}: {what}; give a file in a writable folder")
+
+
 def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:  # name the target, not the temporary file
+        raise _cannot_write(path, exc) from None
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, _new_file_mode())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise _cannot_write(path, exc) from None
         raise
 
 
@@ -278,15 +290,21 @@ def to_rrd(run: RunLog, rrd_path: str | Path) -> Path:
     from .record_rerun import RerunRecorder
 
     rrd_path = Path(rrd_path)
-    fd, tmp = tempfile.mkstemp(dir=rrd_path.parent, prefix=f".{rrd_path.name}.", suffix=".rrd")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=rrd_path.parent, prefix=f".{rrd_path.name}.", suffix=".rrd")
+    except OSError as exc:  # name the target, not the temporary file
+        raise _cannot_write(rrd_path, exc) from None
     os.close(fd)
     rec = RerunRecorder(tmp, recording_id=run.metadata.get("msc.run", {}).get("run_id"))
     try:
         replay_into(run, rec)
         rec.close()
+        os.chmod(tmp, _new_file_mode())
         os.replace(tmp, rrd_path)
-    except BaseException:
+    except BaseException as exc:
         rec.close()
         Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise _cannot_write(rrd_path, exc) from None
         raise
     return rrd_path

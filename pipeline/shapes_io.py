@@ -71,6 +71,14 @@ class PointsFile:
 
 
 # --- atomic writes ---------------------------------------------------------------------------------
+def _new_file_mode() -> int:
+    """The mode open() would give a new file (0o666 less the umask); mkstemp's own 0o600 would hide
+    outputs from the other users of a shared folder."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def atomic_write_text(path: Path | str, text: str) -> Path:
     """Write text to path via a temporary file in the same folder and os.replace (no partial file)."""
     path = Path(path)
@@ -81,6 +89,7 @@ def atomic_write_text(path: Path | str, text: str) -> Path:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, _new_file_mode())
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -230,6 +239,8 @@ def _read_npz(path: Path) -> PointsFile:
         cloud = _cloud_from_rows(path, floats["frame"], floats["time"], floats["x1"], floats["x2"], floats["X"],
                                  floats["Y"], weight)
     else:
+        if not np.issubdtype(data["times_s"].dtype, np.number):
+            raise InputFileError(f"{path}: array times_s must hold finite times in s, got {data['times_s'].dtype} values")
         times = np.asarray(data["times_s"], float).reshape(-1)
         frame = data["frame"]
         if not np.issubdtype(frame.dtype, np.integer) and np.any(frame != np.round(frame)):
@@ -246,7 +257,12 @@ def _read_npz(path: Path) -> PointsFile:
     dims = {}
     for k in ("length_m", "height_m", "width_m"):
         if k in data:
-            value = float(np.asarray(data[k]).reshape(-1)[0])
+            if data[k].size != 1 or not np.issubdtype(data[k].dtype, np.number):
+                raise InputFileError(f"{path}: array {k} must be one number in m, got {data[k].dtype} of shape "
+                                     f"{data[k].shape}")
+            value = float(data[k].reshape(-1)[0])
+            if math.isfinite(value) and value <= 0:
+                raise InputFileError(f"{path}: array {k} must be positive, got {value!r} m")
             dims[k] = value if math.isfinite(value) else None
     return PointsFile(cloud, **dims)
 
@@ -423,7 +439,10 @@ def read_shapes(path: Path | str) -> NodalFrames:
         q.append(nodes.ravel())
         rms.append(_number(path, fr, "rms_residual_m", f"{name}.rms_residual_m", required=False))
         peak.append(_number(path, fr, "max_residual_m", f"{name}.max_residual_m", required=False))
-        methods.add(fr.get("method", doc.get("method", "")))
+        method = fr.get("method", doc.get("method", ""))
+        if not isinstance(method, str):
+            raise InputFileError(f"{path}: field {name}.method must be a string, got {method!r}")
+        methods.add(method)
     times_a = np.array(times)
     if len(times_a) > 1 and np.any(np.diff(times_a) <= 0):
         k = int(np.flatnonzero(np.diff(times_a) <= 0)[0]) + 1

@@ -64,3 +64,26 @@ def test_missing_shapes_file_is_an_input_error(tmp_path):
     plan.write_text(plan.read_text().replace("reference: straight", "reference: {shapes: missing.json}"))
     result = runner.invoke(app, ["control", str(plan), "--out", str(tmp_path / "run"), "--no-log", "--quiet"])
     assert result.exit_code == 1 and "missing.json" in result.output
+
+
+def test_non_utf8_plan_is_an_input_error(tmp_path):
+    plan = tmp_path / "plan.yaml"
+    plan.write_bytes(b"body: \xe1\xff\n")
+    result = runner.invoke(app, ["control", str(plan), "--out", str(tmp_path / "run"), "--quiet"])
+    assert result.exit_code == 1 and str(plan) in result.output and "UTF-8" in result.output
+    assert not isinstance(result.exception, UnicodeDecodeError)
+
+
+def test_run_folder_that_cannot_be_written_is_an_input_error(tmp_path, monkeypatch):
+    """An OSError while writing the run folder (read-only, full disk) is one message, exit 1."""
+    import pipeline.run
+
+    def read_only(plan, out, recorder, progress):
+        raise PermissionError(13, "Permission denied", str(out / "summary.json"))
+
+    monkeypatch.setattr(pipeline.run, "run_plan", read_only)
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["control", str(_coarse(tmp_path)), "--out", str(out), "--quiet"])
+    assert result.exit_code == 1, result.output
+    assert not isinstance(result.exception, OSError), result.exception
+    assert "summary.json" in result.output and "Permission denied" in result.output

@@ -159,3 +159,30 @@ def test_photo_folder_calls_the_imaging_stage(tmp_path, monkeypatch):
     result = run(folder, "--out", out)
     assert_clean_error(result, 1, folder, out)
     assert "no scale" in result.output
+
+
+def test_output_folder_that_cannot_hold_the_logs_is_a_clear_error(tmp_path):
+    """--out below a file: the logs cannot be opened; one message, exit != 0, no OSError escaping."""
+    cloud, _ = bent_cloud()
+    points = write_points_csv(tmp_path / "points.csv", cloud)
+    for out, code in ((points / "shapes.json", 2), (points / "sub" / "shapes.json", 1)):
+        result = run(points, "--length", L, "--height", H, "--out", out)
+        assert result.exit_code == code, result.output
+        assert not isinstance(result.exception, OSError), result.exception
+        assert result.output.startswith("error: ") and str(points) in result.output
+
+
+@pytest.mark.parametrize("text", ["0,0,0:179,255,300", "-1,0,0:179,255,255", "0,0:179,255"])
+def test_color_range_out_of_bounds_is_a_usage_error_before_any_log(tmp_path, text):
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    out = tmp_path / "o" / "shapes.json"
+    result = run(folder, "--scale", 2000, "--color-range", text, "--out", out)
+    assert result.exit_code == 2, result.output
+    assert "--color-range" in result.output and not isinstance(result.exception, OverflowError)
+    assert not out.parent.exists()  # no logs opened for a usage error
+
+
+def test_no_log_help_names_the_log_files():
+    result = run("--help")
+    assert "_reconstruct.rrd" in result.output

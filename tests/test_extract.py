@@ -246,3 +246,14 @@ def test_mirrored_photos_give_the_same_shapes(tmp_path):
     _, original, _ = _cached("quarter_circle")
     np.testing.assert_allclose(nodal.q[:, 0::6], original.q[[0, 3, 5], 0::6], atol=0.002)
     np.testing.assert_allclose(nodal.q[:, 1::6], original.q[[0, 3, 5], 1::6], atol=0.002)
+
+
+@pytest.mark.parametrize("content, fragment", [
+    (b"image,time\nframe_000.png,0\nframe_001.png,nan\n", "row 2 time 'nan' is not a finite number"),
+    (b"image,time\nframe_000.png,0\nframe_001.png,inf\n", "row 2 time 'inf' is not a finite number"),
+    (b"\x92\xff\x00image,time\n", "cannot be read as CSV"),
+])
+def test_bad_frames_csv_names_the_table(tmp_path, content, fragment):
+    folder = _folder(tmp_path, [_rest(), _rest()])
+    (folder / "frames.csv").write_bytes(content)
+    assert "frames.csv" in _expect(folder, fragment)

@@ -158,3 +158,15 @@ def test_cli_marker_size_and_missing_scale(aruco_set, tmp_path):
     assert "no scale given" in failed.output and "--marker-size" in failed.output
     assert "Traceback" not in failed.output
     assert not missing.exists() and not (tmp_path / "missing_overlays").exists()
+
+
+def test_marker_positions_outside_the_body_or_unreadable(tmp_path):
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    (plain / "frame_000.png").write_bytes((SAMPLES / "quarter_circle" / "frame_000.png").read_bytes())
+    (plain / "markers.csv").write_text("x1\n100\n200\n")  # mm instead of m
+    with pytest.raises(ExtractionError, match=r"markers.csv: x1 = 100 .. 200 must lie inside the body"):
+        extract_folder(plain, ExtractOptions(scale_px_per_m=TRUE_PX_PER_M, markers=True))
+    (plain / "markers.csv").write_bytes(b"x1\n\xff\xfe0.1\n")
+    with pytest.raises(ExtractionError, match="markers.csv: needs a numeric x1 column"):
+        extract_folder(plain, ExtractOptions(scale_px_per_m=TRUE_PX_PER_M, markers=True))

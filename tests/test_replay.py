@@ -146,3 +146,17 @@ def test_real_subprocess(run_dir, tmp_path):
     p = subprocess.run([exe, "replay", str(tmp_path / "nope.mcap")], capture_output=True, text=True, timeout=60,
                        env={**os.environ, **ENV})
     assert p.returncode == 1 and "nope.mcap" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_unwritable_targets_name_the_target_not_a_temp_file(run_dir, tmp_path):
+    mcap = run_dir / "run.mcap"
+    for args, target in [
+        (("--topic", "/pressure/channels", "--csv", tmp_path / "nodir" / "p.csv"), tmp_path / "nodir" / "p.csv"),
+        (("--topic", "/pressure/channels", "--csv", tmp_path), tmp_path),
+        (("--to-rrd", tmp_path / "nodir" / "r.rrd"), tmp_path / "nodir" / "r.rrd"),
+        (("--to-rrd", tmp_path), tmp_path),
+    ]:
+        r = invoke(mcap, *args)
+        assert r.exit_code == 1, (args, r.output)
+        assert f"{target}:" in r.stderr and ".tmp" not in r.stderr and ".rrd." not in r.stderr, r.stderr
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]

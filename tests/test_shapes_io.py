@@ -144,3 +144,46 @@ def test_bad_shapes_files(tmp_path, mutate, words):
     for word in words:
         assert word in str(info.value), str(info.value)
     assert str(info.value).startswith(str(path))
+
+
+def test_npz_with_non_numeric_or_bad_dimensions_names_the_array(tmp_path):
+    base = dict(frame=[0] * 6, x1=np.linspace(0, 0.5, 6), x2=np.zeros(6), X=np.linspace(0, 0.5, 6), Y=np.zeros(6))
+    cases = [
+        (dict(times_s=np.array(["a"])), "times_s"),
+        (dict(time=np.zeros(6), length_m=np.array([])), "length_m"),
+        (dict(time=np.zeros(6), height_m="0.2"), "height_m"),
+        (dict(time=np.zeros(6), length_m=-0.5), "length_m"),
+    ]
+    for k, (extra, word) in enumerate(cases):
+        path = tmp_path / f"bad{k}.npz"
+        np.savez(path, **base, **extra)
+        with pytest.raises(InputFileError) as info:
+            read_points(path)
+        assert str(info.value).startswith(str(path)) and word in str(info.value)
+
+
+def test_shapes_file_with_a_non_string_method_names_the_field(tmp_path):
+    import json
+
+    from pipeline.artifacts import NodalFrames
+    from pipeline.shapes_io import write_shapes
+
+    path = write_shapes(tmp_path / "s.json", NodalFrames([0.0], np.zeros((1, 12)), 1, 0.5, 0.2))
+    doc = json.loads(path.read_text())
+    doc["frames"][0]["method"] = [1]
+    path.write_text(json.dumps(doc))
+    with pytest.raises(InputFileError, match=r"frames\[0\]\.method"):
+        read_shapes(path)
+
+
+def test_atomic_writes_keep_the_usual_file_mode(tmp_path):
+    import os
+
+    from pipeline.shapes_io import atomic_write_text
+
+    mask = os.umask(0o022)
+    try:
+        path = atomic_write_text(tmp_path / "a.txt", "x")
+    finally:
+        os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o644  # as open() would give, not mkstemp's 0o600
