@@ -22,7 +22,6 @@ See docs/extract.md for the options and the assumptions.
 from __future__ import annotations
 
 import csv
-import os
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -36,6 +35,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
 from scipy.spatial import cKDTree
 
+from . import atomic
 from .artifacts import NodalFrames, PointCloud
 from .record import NULL_RECORDER, Recorder
 
@@ -212,10 +212,7 @@ def write_image(path: Path, img: NDArray) -> Path:
     ok, buf = cv2.imencode(path.suffix or ".png", np.asarray(img))
     if not ok:
         raise ExtractionError(f"{path}: could not encode the image")
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(buf.tobytes())
-    os.replace(tmp, path)
-    return path
+    return atomic.write_bytes(path, buf.tobytes())
 
 
 # --- segmentation ----------------------------------------------------------------------------------
@@ -1038,7 +1035,6 @@ def extract_folder(folder: Path, options: ExtractOptions = ExtractOptions(),
         if fixed_end in ("left", "right") and ey[1] < 0:
             ey = -ey  # y up: the picture is seen mirrored when the fixed end is on the right
         axes = np.stack([d, ey])
-        extraction_frame = dict(origin_px=origin, axes=axes, px_per_m=px_per_m)
 
         def to_world(px):
             px = np.asarray(px, float)
@@ -1124,10 +1120,7 @@ def write_overlays(extraction: Extraction, frames: NodalFrames, out_dir: Path) -
         ok, buf = cv2.imencode(".png", img)
         if not ok:
             raise ExtractionError(f"{target}: could not encode the overlay")
-        tmp = target.with_name(target.name + ".tmp")
-        tmp.write_bytes(buf.tobytes())
-        os.replace(tmp, target)
-        written.append(target)
+        written.append(atomic.write_bytes(target, buf.tobytes()))
     return written
 
 

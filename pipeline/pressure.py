@@ -27,8 +27,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +40,7 @@ from .ancf import ConvergenceError, GeneralizedAlpha, Mesh, integrate
 from .ancf.forces import BeamModel, element_elastic_tangent
 from .ancf.mesh import assemble_dense_batch
 from .ancf.shapes import gauss_legendre, shape_functions, shape_gradients
+from . import atomic
 from .artifacts import ActuationForces
 from .record import NULL_RECORDER
 
@@ -613,18 +612,6 @@ def pressure_summary(result: PressureResult) -> dict:
     }
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def pressure_csv_text(result: PressureResult) -> str:
     """CSV with header ``time_s,<channel>_pa,...`` and one row per time sample."""
     header = ",".join(["time_s"] + [f"{name}_pa" for name in result.channel_names])
@@ -637,7 +624,7 @@ def write_pressure_outputs(result: PressureResult, out_dir: Path, plots: bool = 
     """Write pressure.csv, pressure.json and PNG plots into out_dir (atomically); return summary figures."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    _atomic_write_text(out / "pressure.csv", pressure_csv_text(result))
+    atomic.write_text(out / "pressure.csv", pressure_csv_text(result))
     summary = pressure_summary(result)
     meta = {
         "channels": list(result.channel_names),
@@ -654,7 +641,7 @@ def write_pressure_outputs(result: PressureResult, out_dir: Path, plots: bool = 
         "forward_message": result.forward_message,
         **summary,
     }
-    _atomic_write_text(out / "pressure.json", json.dumps(meta, indent=2) + "\n")
+    atomic.write_text(out / "pressure.json", json.dumps(meta, indent=2) + "\n")
     files = ["pressure.csv", "pressure.json"]
     if plots:
         from .pressure_plots import plot_pressure_outputs

@@ -10,8 +10,6 @@ from __future__ import annotations
 import base64
 import io
 import json
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +18,7 @@ import numpy as np
 
 from .record import Record
 from .record_mcap import SCENE_PREFIX, STAGE_TOPIC, read_mcap
-from .shapes_io import _new_file_mode
+from . import atomic
 
 
 class ReplayError(Exception):
@@ -189,21 +187,9 @@ def _cannot_write(path: Path, exc: OSError) -> ReplayError:
 
 def _atomic_write(path: Path, data: bytes) -> None:
     try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        atomic.write_bytes(path, data)
     except OSError as exc:  # name the target, not the temporary file
         raise _cannot_write(path, exc) from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, _new_file_mode())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        Path(tmp).unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise _cannot_write(path, exc) from None
-        raise
 
 
 def _decode_png(b64: str) -> np.ndarray:
@@ -291,20 +277,12 @@ def to_rrd(run: RunLog, rrd_path: str | Path) -> Path:
 
     rrd_path = Path(rrd_path)
     try:
-        fd, tmp = tempfile.mkstemp(dir=rrd_path.parent, prefix=f".{rrd_path.name}.", suffix=".rrd")
+        with atomic.atomic_path(rrd_path, suffix=".rrd") as tmp:
+            rec = RerunRecorder(tmp, recording_id=run.metadata.get("msc.run", {}).get("run_id"))
+            try:
+                replay_into(run, rec)
+            finally:
+                rec.close()
     except OSError as exc:  # name the target, not the temporary file
         raise _cannot_write(rrd_path, exc) from None
-    os.close(fd)
-    rec = RerunRecorder(tmp, recording_id=run.metadata.get("msc.run", {}).get("run_id"))
-    try:
-        replay_into(run, rec)
-        rec.close()
-        os.chmod(tmp, _new_file_mode())
-        os.replace(tmp, rrd_path)
-    except BaseException as exc:
-        rec.close()
-        Path(tmp).unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise _cannot_write(rrd_path, exc) from None
-        raise
     return rrd_path

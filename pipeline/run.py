@@ -10,7 +10,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
@@ -20,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from . import atomic
 from .ancf import Material, build_model, position_at
 from .artifacts import ActuationForces
 from .dynamics import (
@@ -52,19 +52,6 @@ class RunResult:
     tracking: TrackingReport | None
     files: tuple[str, ...] = field(default=())
     extras: dict = field(default_factory=dict)  # e.g. the PressureResult
-
-
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    _atomic_bytes(path, text.encode("utf-8"))
 
 
 def _csv_text(header: list[str], rows: np.ndarray) -> str:
@@ -203,7 +190,7 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
     with stage("outputs"):
         files = _write_outputs(plan, out_dir, mesh, actuation, tracking)
     summary["stage_seconds"] = {k: round(v, 6) for k, v in seconds.items()}
-    _atomic_text(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+    atomic.write_text(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     recorder.values("run/summary", {k: v for k, v in summary.items() if not isinstance(v, dict)})
     return RunResult(out_dir, summary, actuation, tracking, ("summary.json",) + files, extras)
 
@@ -245,15 +232,15 @@ def _write_outputs(plan: Plan, out_dir: Path, mesh, actuation: ActuationForces, 
                       forward_position_error_m=tracking.position_error_m, forward_gradient_error=tracking.gradient_error)
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
-    _atomic_bytes(out_dir / "timeseries.npz", buf.getvalue())
+    atomic.write_bytes(out_dir / "timeseries.npz", buf.getvalue())
     files.append("timeseries.npz")
     if plan.output.csv:
         free = np.setdiff1d(np.arange(mesh.n_dof), actuation.support_dofs)
         header = ["time_s"] + [f"node{d // 6 + 1}_{FORCE_NAMES[d % 6]}_{FORCE_UNITS[d % 6]}" for d in free]
-        _atomic_text(out_dir / "actuation.csv", _csv_text(header, np.column_stack([t, actuation.actuation[:, free]])))
+        atomic.write_text(out_dir / "actuation.csv", _csv_text(header, np.column_stack([t, actuation.actuation[:, free]])))
         units = ("m", "m", "1", "1", "1", "1")
         header = ["time_s"] + [f"node{d // 6 + 1}_{COMPONENT_NAMES[d % 6]}_{units[d % 6]}" for d in range(mesh.n_dof)]
-        _atomic_text(out_dir / "nodes.csv", _csv_text(header, np.column_stack([t, actuation.q])))
+        atomic.write_text(out_dir / "nodes.csv", _csv_text(header, np.column_stack([t, actuation.q])))
         files += ["actuation.csv", "nodes.csv"]
     if plan.output.plots:
         from . import plots

@@ -40,15 +40,13 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
 
 from .artifacts import NodalFrames, PointCloud
+from .atomic import write_text
 
 POINTCLOUD_SCHEMA = "msc.pointcloud/1"
 SHAPES_SCHEMA = "msc.shapes/1"
@@ -71,32 +69,11 @@ class PointsFile:
 
 
 # --- atomic writes ---------------------------------------------------------------------------------
-def _new_file_mode() -> int:
-    """The mode open() would give a new file (0o666 less the umask); mkstemp's own 0o600 would hide
-    outputs from the other users of a shared folder."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
 def atomic_write_text(path: Path | str, text: str) -> Path:
     """Write text to path via a temporary file in the same folder and os.replace (no partial file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, _new_file_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    write_text(path, text)
     return path
 
 
