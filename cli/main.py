@@ -11,7 +11,8 @@ from pipeline import __version__
 app = typer.Typer(
     name="msc",
     help="Motion and shape control of soft robots: from photos and a motion plan to an air-pressure schedule.\n\n"
-    "Example: msc reconstruct sample_images/demo --scale 2000 --out shapes.json; msc control plan.yaml --out run/",
+    "Example: msc reconstruct sample_images/pneunet --length 0.112 --out run/shapes.json; "
+    "msc control run/plan.yaml --out run/; msc replay run/run.mcap",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,

@@ -65,7 +65,7 @@ def reconstruct_command(
     if color_range:
         _parse_color_range(color_range)  # a bad range is a usage error before any log is opened
     if not input_path.exists():
-        _fail(f"{input_path}: no such file or folder", 2)
+        _fail(f"{input_path}: no such file or folder; check the path")
     if no_log:
         _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
              color_range, markers, None)
@@ -135,7 +135,7 @@ def _run(input_path, out, elements, length, height, width, method, scale, marker
         height_m = height if height is not None else extraction.height_m
     else:
         if not input_path.exists():
-            _fail(f"{input_path}: no such file or folder", 2)
+            _fail(f"{input_path}: no such file or folder; check the path")
         try:
             points = read_points(input_path)
         except InputFileError as exc:

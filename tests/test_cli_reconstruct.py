@@ -83,8 +83,7 @@ def test_bad_input_exit_codes_and_messages(tmp_path, case):
         points.write_text("frame,time,x1,x2,X,Y\n0,0,0,0,oops,0\n")
     elif case == "no_file":
         points = tmp_path / "nothing.csv"
-        args[0] = points
-        code = 2
+        args[0] = points  # a missing input is bad input (1), as in msc control and msc replay
     elif case == "bad_method":
         args += ["--method", "spline"]
         code = 2
