@@ -133,7 +133,7 @@ def control(
     if "max_pressure_pa" in s:
         rows += [
             ("max pressure (Pa)", s["max_pressure_pa"]),
-            ("force share the pressure leaves unexplained", s.get("pressure_residual")),
+            ("share the pressure leaves unexplained", s.get("pressure_residual")),
             ("pressure-only tracking error (m)", s.get("pressure_tracking_error_m")),
         ]
     rows += [(f"time {k} (s)", v) for k, v in s["stage_seconds"].items()]
