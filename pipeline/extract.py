@@ -58,6 +58,11 @@ PROFILE_STEP_PX = 1.0
 #: Smoothing (px) of the binary --color-range mask: its pixel staircase must not tilt the edge directions
 #: that tell a long side from an end face.
 HSV_EDGE_SIGMA_PX = 1.5
+#: Local half-level edges: the body and background levels are read EDGE_SIDE_PX inside and outside the
+#: first crossing, averaged over EDGE_SIDE_WIDTH_PX; the profile step is EDGE_STEP_PX.
+EDGE_SIDE_PX = 4.0
+EDGE_SIDE_WIDTH_PX = 1.5
+EDGE_STEP_PX = 0.5
 
 
 class ExtractionError(ValueError):
@@ -244,6 +249,7 @@ class Segmenter:
 
     def __init__(self, rest: NDArray, path: Path, color_range=None):
         self.color_range = color_range
+        self._projection: NDArray | None = None  # (1, 4) BGR -> linear edge feature, set on the rest frame
         if color_range is not None:
             self.name, self.level, self.edge_level = "hsv_range", 0.5, 0.5
             return
@@ -278,6 +284,28 @@ class Segmenter:
         if name == "chroma":
             return np.hypot(lab[..., 1] - self.background[1], lab[..., 2] - self.background[2])
         return lab[..., 0] - self.background[0]
+
+    def linear(self, img: NDArray, mask: NDArray) -> NDArray | None:
+        """The photo projected on the body-minus-background colour (BGR), background 0 and body 1 on the
+        rest frame: linear in the body's area coverage, so its local half level marks an edge. The colours
+        are the medians inside and outside `mask` on the first call (the rest frame); None if they differ by
+        less than 20 levels."""
+        if self._projection is None:
+            pixels = img[::2, ::2].reshape(-1, 3).astype(np.float32)  # every 4th pixel is plenty for a median
+            inside = cv2.erode(mask, np.ones((7, 7), np.uint8))[::2, ::2].ravel() > 0
+            outside = cv2.dilate(mask, np.ones((7, 7), np.uint8))[::2, ::2].ravel() == 0
+            if not (inside.any() and outside.any()):
+                return None
+            body, background = np.median(pixels[inside], axis=0), np.median(pixels[outside], axis=0)
+            d = body - background
+            if float(np.linalg.norm(d)) < 20.0:
+                self._projection = np.zeros((1, 4), np.float32)
+            else:
+                d = d / float(d @ d)
+                self._projection = np.r_[d, -float(background @ d)].astype(np.float32)[None, :]
+        if not self._projection.any():
+            return None
+        return cv2.GaussianBlur(cv2.transform(img.astype(np.float32), self._projection), (0, 0), 0.7)
 
     def feature(self, img: NDArray) -> NDArray:
         if self.color_range is not None:
@@ -417,13 +445,52 @@ def _first_exit(profile: NDArray, level: float, offsets: NDArray) -> NDArray:
     return np.where(ok, out, np.nan)
 
 
-def _edges(feature, level, q, t, reach):
-    """Distances (n,), (n,) from centreline samples to the body edge along +normal and -normal."""
+def _edges(feature, level, q, t, reach, linear=None):
+    """Distances (n,), (n,) from centreline samples to the body edge along +normal and -normal.
+
+    With `linear` (a feature linear in the body's area coverage, body 1, background 0), each crossing is
+    re-found at the local half level of that feature (``_local_half_crossing``)."""
     nrm = _normals(t)
     off = np.arange(0.0, reach, PROFILE_STEP_PX)
     plus = _sample(feature, q[:, None, :] + off[None, :, None] * nrm[:, None, :])
     minus = _sample(feature, q[:, None, :] - off[None, :, None] * nrm[:, None, :])
-    return _first_exit(plus, level, off), _first_exit(minus, level, off), nrm
+    a, b = _first_exit(plus, level, off), _first_exit(minus, level, off)
+    if linear is not None:
+        a = _local_half_crossing(linear, q, nrm, a)
+        b = _local_half_crossing(linear, q, -nrm, b)
+    return a, b, nrm
+
+
+def _local_half_crossing(linear: NDArray, q: NDArray, direction: NDArray, distance: NDArray) -> NDArray:
+    """Sub-pixel edge distances (n,) along `direction` (n, 2) from q (n, 2), re-found near `distance` (n,)
+    where the profile of `linear` crosses half-way between its own body level (EDGE_SIDE_PX inside) and
+    background level (EDGE_SIDE_PX outside). The photo is a coverage-weighted mix of body and background
+    colour, blurred: on a straight edge its half level lies on the edge whatever the local shading or
+    shadow, which a single global level of a non-linear feature (chroma) does not. Crossings without
+    contrast, or moved by more than EDGE_SIDE_PX / 2, keep their first value."""
+    d0 = np.nan_to_num(distance)
+    u = np.arange(-EDGE_SIDE_PX, EDGE_SIDE_PX + 1e-9, EDGE_STEP_PX)
+    pts = q[:, None, :] + (d0[:, None] + u[None, :])[..., None] * direction[:, None, :]
+    prof = ndimage.map_coordinates(linear, [pts[..., 1], pts[..., 0]], order=1, mode="nearest")  # (n, k)
+    side = max(2, int(round(EDGE_SIDE_WIDTH_PX / EDGE_STEP_PX)))
+    inside = prof[:, :side].mean(axis=1)
+    outside = prof[:, -side:].mean(axis=1)
+    half = 0.5 * (inside + outside)
+    contrast = inside - outside
+    centre = len(u) // 2
+    # the crossing next to the first estimate: outwards from it if it is still above half, else inwards
+    above = prof > half[:, None]
+    rows = np.arange(len(q))
+    out_k = centre + np.argmax(~above[:, centre:], axis=1)  # first sample at or below half, outwards
+    in_k = centre - np.argmax(above[:, centre::-1], axis=1)  # first sample above half, inwards
+    k = np.where(~above[rows, centre], in_k + 1, out_k)
+    k = np.clip(k, 1, len(u) - 1)
+    f0, f1 = prof[rows, k - 1], prof[rows, k]
+    frac = np.clip((f0 - half) / np.where(np.abs(f0 - f1) > 1e-9, f0 - f1, 1e-9), 0, 1)
+    refined = d0 + u[k - 1] + frac * EDGE_STEP_PX
+    ok = (np.isfinite(distance) & (contrast > 0.3) & (prof[rows, k - 1] > half) & (prof[rows, k] <= half)
+          & (np.abs(refined - d0) < 0.5 * EDGE_SIDE_PX))
+    return np.where(ok, refined, distance)
 
 
 def _ray(feature, level, start, direction, reach):
@@ -658,7 +725,7 @@ class _Found:
 
 
 def find_centreline(feature: NDArray, level: float, mask: NDArray, path: Path, start_near: NDArray | None = None,
-                    pleated: int | None = None) -> _Found:
+                    pleated: int | None = None, linear: NDArray | None = None) -> _Found:
     """Ordered centreline (fixed end first if start_near is given), thickness and outline of one body."""
     dist = cv2.distanceTransform(mask, cv2.DIST_L2, 5)
     half = float(dist.max())
@@ -718,7 +785,9 @@ def find_centreline(feature: NDArray, level: float, mask: NDArray, path: Path, s
     tail, _ = _extend_to_face(feature, level, q, 0.8 * h_end[1], reach, h_end[1], check=False)
     line = np.concatenate([head[::-1].reshape(-1, 2), q, tail.reshape(-1, 2)])
     dense, dense_t = _resample(line, DENSE_STEP_PX, smooth=0.0)
-    a, b, _ = _edges(feature, level, dense, dense_t, reach)
+    # the thickness from crossings at the local half level of a colour-linear feature (the centreline is
+    # not re-centred on them: its end-node directions came out no better, at t = 0 on the PneuNet worse)
+    a, b, _ = _edges(feature, level, dense, dense_t, reach, linear)
     window = max(5, int(round(np.nanmedian(a + b) / DENSE_STEP_PX)))
     if pleated == 1:
         a = _envelope(a, window)
@@ -891,8 +960,14 @@ def _sample_body(mask: NDArray, target: int) -> NDArray:
 
 
 def _material_points(found: _Found, x1_line: NDArray, to_world, height_m: float, length_m: float,
-                     target: int) -> tuple[NDArray, NDArray]:
-    """(x1, x2) and (X, Y) of sampled body pixels, x2 = normal offset * H / local thickness."""
+                     target: int) -> tuple[NDArray, NDArray, NDArray]:
+    """(x1, x2), (X, Y) and weights of sampled body pixels, x2 = normal offset * H / local thickness.
+
+    The pixels are a regular grid in the photo, so a bent body is sampled more densely in material
+    coordinates on its inner side (the outer side is stretched by 1 + kappa * offset). Each point's
+    weight is the material area it stands for, 1 / det(dX/dx) = (dx1/ds) (H/h) / (1 - kappa * offset),
+    so the fit sees the material evenly. Unweighted, the uneven sampling tilts the end nodes' r_x by
+    0.8-1.2 degrees at t = 10 ms on the quarter circle (0.2-0.45 degrees weighted)."""
     px = _sample_body(found.mask, target)
     line_w = to_world(found.centreline)
     t = np.gradient(line_w, axis=0)
@@ -909,7 +984,13 @@ def _material_points(found: _Found, x1_line: NDArray, to_world, height_m: float,
     thickness_w = np.interp(s, arc_w, found.thickness) * (arc_w[-1] / max(_arc(found.centreline)[-1], 1e-12))
     x2 = offset * height_m / thickness_w
     keep = (s >= 0) & (s <= arc_w[-1]) & (np.abs(x2) <= height_m / 2) & (x1 >= 0) & (x1 <= length_m)
-    return np.stack([x1[keep], x2[keep]], 1), pts_w[keep]
+    ds = np.maximum(np.gradient(arc_w), 1e-12)
+    angle = np.unwrap(np.arctan2(t[:, 1], t[:, 0]))
+    # curvature (1/m, positive towards +normal), smoothed over 15 px so pixel noise does not enter
+    kappa = ndimage.uniform_filter1d(np.gradient(angle) / ds, 15, mode="nearest")
+    stretch = np.gradient(x1_line) / ds  # dx1/ds
+    jacobian = np.clip(1.0 - kappa[k] * offset, 0.2, None) * (thickness_w / height_m) / np.maximum(stretch[k], 1e-12)
+    return np.stack([x1[keep], x2[keep]], 1), pts_w[keep], 1.0 / jacobian[keep]
 
 
 # --- the folder ------------------------------------------------------------------------------------
@@ -986,7 +1067,8 @@ def extract_folder(folder: Path, options: ExtractOptions = ExtractOptions(),
             mask = body_mask(feat, segmenter.level, path)
             start = found[0].centreline[0] if found else None
             found.append(find_centreline(feat, segmenter.edge_level, mask, path, start_near=start,
-                                         pleated=found[0].pleated if found and found[0].pleated else None))
+                                         pleated=found[0].pleated if found and found[0].pleated else None,
+                                         linear=segmenter.linear(img, mask)))
             features.append(feat)
             if k == 0:
                 gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(np.float32)
@@ -1051,7 +1133,7 @@ def extract_folder(folder: Path, options: ExtractOptions = ExtractOptions(),
         if marker_x1 is not None and len(marker_x1) and not (marker_x1[0] > 0 and marker_x1[-1] < length_m):
             raise ExtractionError(f"{folder / 'markers.csv'}: x1 = {marker_x1[0]:g} .. {marker_x1[-1]:g} must lie "
                                   f"inside the body, 0 < x1 < L = {length_m:g} m (x1 in m from the fixed end)")
-        frames, material, spatial, frame_index = [], [], [], []
+        frames, material, spatial, weights, frame_index = [], [], [], [], []
         rest_x1 = rest_arc / rest_arc[-1] * length_m
         for k, (path, img, f) in enumerate(zip(images, pictures, found)):
             arc = _arc(f.centreline)
@@ -1061,11 +1143,12 @@ def extract_folder(folder: Path, options: ExtractOptions = ExtractOptions(),
             else:
                 x1_line = _x1_map(arc, f.thickness, None if k == 0 else rest_x1, rest.thickness, length_m,
                                   options.stretch)
-            mat, spa = _material_points(f, x1_line, to_world, height_m, length_m, options.points_per_frame)
+            mat, spa, wts = _material_points(f, x1_line, to_world, height_m, length_m, options.points_per_frame)
             if len(mat) < 50:
                 raise ExtractionError(f"{path}: only {len(mat)} body points found; check the photo")
             material.append(mat)
             spatial.append(spa)
+            weights.append(wts)
             frame_index.append(np.full(len(mat), k))
             frames.append(FrameGeometry(path, f.centreline, arc, f.thickness, x1_line, f.outline, f.pleated))
             recorder.image("extract/photo", img, frame=k)
@@ -1078,7 +1161,7 @@ def extract_folder(folder: Path, options: ExtractOptions = ExtractOptions(),
                 "image": path.name, "x1_m": x1_line.tolist(), "thickness_m": (f.thickness / px_per_m).tolist()},
                 frame=k)
         cloud = PointCloud(times, np.concatenate(frame_index), np.concatenate(material), np.concatenate(spatial),
-                           None, str(folder))
+                           np.concatenate(weights), str(folder))
         recorder.values("extract/summary", {
             "folder": str(folder), "frames": len(images), "points": int(len(cloud.frame)), "px_per_m": px_per_m,
             "length_m": length_m, "height_m": height_m, "fixed_end": fixed_end, "feature": segmenter.name,

@@ -64,9 +64,11 @@ def test_quarter_circle_from_photos(name, frame):
     0.5, 2.3, 5.6, 6.3 degrees at node 9 for t = 2, 4, 6, 8 ms, which a photo shows only as a sub-pixel
     S-bend inside each element. There the reference is the analytic tangent of the Eq. 33 position
     field, with r_y normal to it (a photo shows no shear); it is itself approximate by that S-bend.
-    Interior nodes: within 1 degree (t = 0, 2, 4, 10 ms); the end nodes, whose gradients rest on the
-    few pixels next to an end face, and all nodes at t = 6, 8 ms: within 2.5 degrees (measured: up to
-    2.4 at node 9, t = 6 ms, JPEG).
+    Every node, the end nodes included, within 1 degree at t = 0, 2, 4, 10 ms (measured up to 0.68, node 9
+    at t = 2 ms; 0.31 / 0.45 at t = 10 ms, PNG / JPEG, where the reference is exact); within 2.2 degrees at
+    t = 6, 8 ms (measured up to 1.9, node 9, t = 6 ms, JPEG). The end nodes need the points weighted by the
+    material area they stand for (a bent body's inner side is sampled densely): unweighted they were 0.8-1.2
+    degrees off at t = 10 ms.
     """
     extraction, nodal, truth = _cached(name)
     L = truth["mesh"]["length_m"]
@@ -78,50 +80,50 @@ def test_quarter_circle_from_photos(name, frame):
     position_error = np.linalg.norm(got[:, :2] - ref[:, :2], axis=1).max() / L
     assert position_error < 0.005, f"node positions off by {position_error:.3%} of L"
     ry_ratio = np.linalg.norm(got[:, 4:6], axis=1) / np.linalg.norm(ref[:, 4:6], axis=1)
-    assert np.abs(ry_ratio - 1).max() < 0.02
+    assert np.abs(ry_ratio - 1).max() < 0.01  # measured up to 0.77% (t = 8 ms)
     if time_s in (0.0, 0.01):
         r_x, r_y = ref[:, 2:4], ref[:, 4:6]
     else:
         r_x = _trajectory_tangent(time_s, len(ref))
         r_y = np.stack([-r_x[:, 1], r_x[:, 0]], 1)
     errors = np.maximum(_angle_deg(got[:, 2:4], r_x), _angle_deg(got[:, 4:6], r_y))
-    interior_limit = 2.5 if time_s in (0.006, 0.008) else 1.0
-    assert errors[1:-1].max() < interior_limit, errors
-    assert errors[[0, -1]].max() < 2.5, errors
+    assert errors.max() < (2.2 if time_s in (0.006, 0.008) else 1.0), errors
 
 
 def test_tapered_beam_gradients_describe_the_taper():
     """Fig. 13/14: the taper 0.2 -> 0.1 m is read as |r_y| = h(x1)/H (rest) and kept while bending (Eq. 34).
 
-    JPEG only. |r_y| is checked to 2.5%, not 2%: measured up to 2.03% (t = 6 ms), with a +0.9% bias at
-    rest from the body's shadow, which lifts the background's chroma next to the lower edge and the tip.
+    JPEG only. |r_y| within 1.5% (measured up to 1.26%, t = 6 ms; the thickness comes from edge crossings
+    at the local half level of a colour-linear feature, so the body's shadow no longer widens it: the rest
+    H bias is +0.3%, it was +0.9% with the global chroma level and |r_y| up to 2.0%).
     """
     extraction, nodal, truth = _cached("tapered")
     L = truth["mesh"]["length_m"]
     rest = nodal.q[0].reshape(-1, 6)
-    np.testing.assert_allclose(rest[:, 5], np.linspace(1.0, 0.5, 9), atol=0.012)
+    np.testing.assert_allclose(rest[:, 5], np.linspace(1.0, 0.5, 9), atol=0.005)  # measured 0.0026
     for frame in (0, 1, 2, 3, 5):  # t = 8 ms: see docs/extract.md (0.9% of L at the tip)
         ref = np.array(truth["frames"][frame]["nodes"])
         got = nodal.q[frame].reshape(-1, 6)
         assert np.linalg.norm(got[:, :2] - ref[:, :2], axis=1).max() / L < 0.005
         ratio = np.linalg.norm(got[:, 4:6], axis=1) / np.linalg.norm(ref[:, 4:6], axis=1)
-        assert np.abs(ratio - 1).max() < 0.025
+        assert np.abs(ratio - 1).max() < 0.015
 
 
 def test_pneunet_pleats_do_not_bend_the_centreline():
     """Chambers on one side: the rest centreline stays straight (no zig-zag into the pleats), the thickness
-    is the base layer's (H = 15 mm), and node positions follow the bends."""
+    is the base layer's (H = 15 mm, found 1.0% thick), and node positions follow the bends; |r_y| within 2%
+    up to a 90 degree bend (measured 0.55, 0.56, 1.07, 1.84%; 2.3% at 120 degrees, not checked)."""
     extraction, nodal, truth = _cached("pneunet")
     L = truth["mesh"]["length_m"]
     assert extraction.frames[0].pleated_side != 0
-    assert extraction.height_m == pytest.approx(truth["mesh"]["height_m"], rel=0.02)
+    assert extraction.height_m == pytest.approx(truth["mesh"]["height_m"], rel=0.015)
     rest = extraction.to_world(extraction.frames[0].centreline_px)
     assert np.abs(rest[:, 1]).max() < 0.5 / extraction.px_per_m  # within half a pixel of straight
     for frame, ref_frame in enumerate(truth["frames"]):
         ref = np.array(ref_frame["nodes"])
         got = nodal.q[frame].reshape(-1, 6)
         assert np.linalg.norm(got[:, :2] - ref[:, :2], axis=1).max() / L < 0.005
-        if frame <= 2:  # bends up to 60 degrees; at 90 and 120 degrees |r_y| is 2.5% and 3.9% off
+        if frame <= 3:  # bends up to 90 degrees
             ratio = np.linalg.norm(got[:, 4:6], axis=1) / np.linalg.norm(ref[:, 4:6], axis=1)
             assert np.abs(ratio - 1).max() < 0.02
 
