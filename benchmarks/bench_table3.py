@@ -57,6 +57,9 @@ def main() -> None:
     print("Table 3 on this machine (10 ms, 10001 output samples = 0.001 ms resolution)")
     print(f"{'example':<9}{'elements':>9}{'paper s':>9}{'inverse s':>11}{'speed-up':>10}{'forward s':>11}"
           f"{'inv+fwd s':>11}{'speed-up':>10}{'track err m':>13}")
+    for example in (1, 2):  # warm-up: numba cache load and the allocator's first-touch page faults
+        model, cons, sup = setup(example, 8)
+        inverse_dynamics(model, cons, sup, times, InverseOptions(time_step_s=2e-5 if example == 1 else 1e-4))
     for example in (1, 2):
         for n_el in (8, 10, 12):
             model, cons, sup = setup(example, n_el)

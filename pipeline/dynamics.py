@@ -8,8 +8,10 @@ The supports C_m (multipliers lambda_m) and the driving constraints C_s = q[c] -
   block row of Eq. 7 with C_q = I), for every time sample in a few batched array calls.
 * Partially constrained: coordinate partitioning q = [q_d; q_i] with q_d = f(t) (and the supports),
   M_ii q_i'' = Q_i(q, q') - M_id f''(t), integrated by generalized-alpha (Arnold & Bruls form) with
-  a modified Newton method (the Newton matrix is kept across steps while it converges fast);
-  the output samples between steps come from quintic Hermite interpolation of (q_i, q_i', q_i'').
+  a modified Newton method (the Newton matrix is kept across steps while it converges fast). The
+  step loop runs compiled (ancf/compiled.py reduced_alpha_steps), back in Python only to rebuild the
+  Newton matrix; the output samples between steps come from quintic Hermite interpolation of
+  (q_i, q_i', q_i''), one compiled pass.
   Then lambda_d = Q_d - M_dd f'' - M_di q_i'' at every output time, batched.
 
 Actuation: Q_ca = -C_sq^T lambda_s (the generalized force that must be applied: M q'' = Q_e + Q_ca);
@@ -26,6 +28,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from .ancf import ConvergenceError, GeneralizedAlpha, integrate
+from .ancf import compiled
 from .ancf.forces import (
     BeamModel,
     damping_matrix,
@@ -85,10 +88,17 @@ def _prescribed_state(constraints: Constraints, times_s: NDArray):
     n_t = len(times_s)
     q0 = np.asarray(constraints.initial_q, dtype=float)
     cols = _columns(constraints.dofs)
-    q = np.empty((n_t, q0.size), dtype=np.result_type(q0, f))
+    dtypes = [np.result_type(q0, g) for g in (f, fd, fdd)]
+    if all(d == np.float64 for d in dtypes):
+        q, qd, qdd = np.empty((n_t, q0.size)), np.empty((n_t, q0.size)), np.empty((n_t, q0.size))
+        fs = [np.ascontiguousarray(g, dtype=float).reshape(n_t, len(constraints.dofs)) for g in (f, fd, fdd)]
+        compiled.prescribed_rows_into(np.ascontiguousarray(q0, dtype=float),
+                                      np.ascontiguousarray(constraints.dofs, dtype=np.int64), *fs, q, qd, qdd)
+        return q, qd, qdd, f
+    q = np.empty((n_t, q0.size), dtype=dtypes[0])
     q[:] = q0
-    qd = np.zeros(q.shape, dtype=np.result_type(q0, fd))
-    qdd = np.zeros(q.shape, dtype=np.result_type(q0, fdd))
+    qd = np.zeros(q.shape, dtype=dtypes[1])
+    qdd = np.zeros(q.shape, dtype=dtypes[2])
     q[:, cols], qd[:, cols], qdd[:, cols] = f, fd, fdd
     return q, qd, qdd, f
 
@@ -164,8 +174,9 @@ def integrate_reduced(
     dq_da, dv_da = scheme.newton_factors(dt)
     f_all, fd_all, fdd_all = constraints.evaluate(grid)
 
-    q_full = np.array(constraints.initial_q, dtype=float)
-    qd_full = np.zeros(n_dof)
+    q2 = np.array(constraints.initial_q, dtype=float).reshape(1, n_dof)  # the compiled loop writes rows
+    qd2 = np.zeros((1, n_dof))
+    q_full, qd_full = q2[0], qd2[0]  # views: the Newton matrix is built at the loop's last iterate
     qd_full[c] = fd_all[0]
     x, v = q_full[free].copy(), np.zeros(len(free))
 
@@ -185,11 +196,37 @@ def integrate_reduced(
         return sla.lu_factor(A, check_finite=False)
 
     acc = np.linalg.solve(M_ii, -residual(0, x, v, np.zeros(len(free))))
+    scale = max(1.0, np.linalg.norm(x))
+    if model.fused_layout is not None:
+        X, V, A_, total, updates = _reduced_steps_compiled(
+            model, options, scheme, free, c, grid, f_all, fd_all, fdd_all, M_ii, M_ic, x, v, acc, scale,
+            q2, qd2, newton_matrix, progress)
+    else:
+        X, V, A_, total, updates = _reduced_steps_python(
+            options, scheme, grid, x, v, acc, scale, residual, newton_matrix, progress)
+    q, qd, qdd = prescribed_state(constraints, grid)
+    q[:, free], qd[:, free], qdd[:, free] = X, V, A_
+    return ReducedSolution(grid, q, qd, qdd, total, updates)
+
+
+def _not_converged(t: float, options: InverseOptions) -> ConvergenceError:
+    return ConvergenceError(
+        f"partially constrained step at t = {t:.6g} s did not converge in {options.max_iterations} "
+        "Newton iterations; reduce solver.time_step_s"
+    )
+
+
+def _reduced_steps_python(options, scheme, grid, x, v, acc, scale, residual, newton_matrix, progress):
+    """The modified-Newton step loop in Python (models whose quadrature the compiled kernel does not take).
+
+    Returns X, V, A (n_steps + 1, n_free), Newton iterations, Newton matrix updates.
+    """
+    dt = grid[1] - grid[0]
+    dq_da, _ = scheme.newton_factors(dt)
     a = acc.copy()
     X, V, A_ = [x.copy()], [v.copy()], [acc.copy()]
     lu, updates, total = None, 0, 0
-    scale = max(1.0, np.linalg.norm(x))
-    for k in range(1, n_steps + 1):
+    for k in range(1, len(grid)):
         acc_new = acc.copy()
         converged, fresh, prev = False, False, np.inf
         for it in range(options.max_iterations):
@@ -210,33 +247,86 @@ def integrate_reduced(
                 converged = True
                 break
         if not converged:
-            raise ConvergenceError(
-                f"partially constrained step at t = {grid[k]:.6g} s did not converge in {options.max_iterations} "
-                "Newton iterations; reduce solver.time_step_s"
-            )
+            raise _not_converged(grid[k], options)
         x, v, a = scheme.step(x, v, a, acc, acc_new, dt)
         acc = acc_new
         X.append(x.copy()), V.append(v.copy()), A_.append(acc.copy())
         if progress is not None:
             progress(grid[k])
-    q, qd, qdd = prescribed_state(constraints, grid)
-    q[:, free], qd[:, free], qdd[:, free] = np.array(X), np.array(V), np.array(A_)
-    return ReducedSolution(grid, q, qd, qdd, total, updates)
+    return np.array(X), np.array(V), np.array(A_), total, updates
+
+
+def _reduced_steps_compiled(model, options, scheme, free, c, grid, f_all, fd_all, fdd_all, M_ii, M_ic, x, v, acc,
+                            scale, q2, qd2, newton_matrix, progress):
+    """The same step loop in one compiled call (compiled.reduced_alpha_steps), back in Python only to
+    build and factorize the Newton matrix (and, with a progress callback, every ~1 % of the steps)."""
+    n_steps, n = len(grid) - 1, len(free)
+    dt = grid[1] - grid[0]
+    dq_da, _ = scheme.newton_factors(dt)
+    X, V, A_ = np.empty((n_steps + 1, n)), np.empty((n_steps + 1, n)), np.empty((n_steps + 1, n))
+    X[0], V[0], A_[0] = x, v, acc
+    x, v, acc, a = x.copy(), v.copy(), acc.copy(), acc.copy()
+    acc_new, r, da = np.empty(n), np.empty(n), np.empty(n)
+    D_all, D_mid, dV_mid, n_x2 = model.fused_layout
+    D_all, D_mid, dV_mid = compiled.internal_kernel_operands(model.full.dV, D_all, D_mid, dV_mid, n_x2)
+    mat = model.material
+    mu, lam = float(mat.viscosity_pa_s), float(mat.bulk_viscosity_pa_s)
+    viscous = bool(options.damping and (mu != 0.0 or lam != 0.0))
+    Mc_fdd = np.ascontiguousarray(fdd_all @ M_ic.T) if c.size else np.zeros((n_steps + 1, n))
+    cons = np.ascontiguousarray(c, dtype=np.int64)
+    istate = np.array([1, 0, 0, 0, 0], dtype=np.int64)  # k, iteration, total, fresh, resume
+    fstate = np.array([np.inf])
+    lu, piv = np.zeros((0, 0)), np.zeros(0, dtype=np.int32)
+    updates = 0
+    chunk = n_steps if progress is None else max(1, n_steps // 100)
+    args_tail = (
+        np.ascontiguousarray(free, dtype=np.int64), cons, np.ascontiguousarray(f_all, dtype=float),
+        np.ascontiguousarray(fd_all, dtype=float), Mc_fdd, np.ascontiguousarray(M_ii), model.gravity_force[free],
+    )
+    kernel_args = (model.full.grad, model.full.dV, D_all, D_mid, dV_mid, int(n_x2), mu, lam, viscous,
+                   scheme.alpha_m, scheme.alpha_f, scheme.beta, scheme.gamma, dt, dq_da,
+                   options.newton_tolerance * scale, int(options.max_iterations), X, V, A_)
+    Q2 = np.zeros((1, q2.shape[1]))
+    done = 1  # steps up to done - 1 are reported to progress
+    while istate[0] <= n_steps:
+        k_stop = min(n_steps, int(istate[0]) + chunk - 1)
+        status = compiled.reduced_alpha_steps(
+            istate, fstate, k_stop, x, v, a, acc, acc_new, r, da, q2, qd2, Q2, *args_tail, lu, piv, *kernel_args)
+        if status == compiled.STEPS_NEED_MATRIX:
+            lu, piv = newton_matrix()
+            lu, piv = np.ascontiguousarray(lu), np.ascontiguousarray(piv)
+            updates += 1
+        elif status == compiled.STEPS_NOT_CONVERGED:
+            raise _not_converged(grid[istate[0]], options)
+        if progress is not None:
+            for k in range(done, int(istate[0])):
+                progress(grid[k])
+            done = int(istate[0])
+    return X, V, A_, int(istate[2]), updates
 
 
 def _resample(sol: ReducedSolution, constraints: Constraints, free: NDArray, times_s: NDArray):
     """Full state at output times: prescribed dofs exact, free dofs by quintic Hermite between steps."""
-    q, qd, qdd = prescribed_state(constraints, times_s)
+    return _resample_with_f(sol, constraints, free, times_s)[:3]
+
+
+def _resample_with_f(sol: ReducedSolution, constraints: Constraints, free: NDArray, times_s: NDArray):
+    """_resample and f (n_t, n_c) at the output times (for the constraint residual without a second f)."""
+    q, qd, qdd, f = _prescribed_state(constraints, times_s)
     t = sol.t
     k = np.clip(np.searchsorted(t, times_s, side="right") - 1, 0, len(t) - 2)
     on_grid = np.abs(t[k] - times_s) <= 1e-12 * max(1.0, t[-1])
-    # free columns first on the integration grid (few rows), then the rows of the output times
-    X, V, A = sol.q[:, free], sol.qdot[:, free], sol.qddot[:, free]
-    y, v, a = _hermite5(t[k], t[k + 1], X[k], V[k], A[k], X[k + 1], V[k + 1], A[k + 1], times_s)
-    k_on = k[on_grid]
-    y[on_grid], v[on_grid], a[on_grid] = X[k_on], V[k_on], A[k_on]
-    _set_columns(q, free, y), _set_columns(qd, free, v), _set_columns(qdd, free, a)
-    return q, qd, qdd
+    # free columns first on the integration grid (few rows), then one compiled pass over the output times
+    X, V, A = (np.ascontiguousarray(a[:, free], dtype=float) for a in (sol.q, sol.qdot, sol.qddot))
+    if q.dtype == qd.dtype == qdd.dtype == np.float64:
+        compiled.hermite5_into(np.ascontiguousarray(t, dtype=float), X, V, A, np.ascontiguousarray(times_s, dtype=float), k, on_grid,
+                               np.ascontiguousarray(free, dtype=np.int64), q, qd, qdd)
+    else:
+        y, v, a = _hermite5(t[k], t[k + 1], X[k], V[k], A[k], X[k + 1], V[k + 1], A[k + 1], times_s)
+        k_on = k[on_grid]
+        y[on_grid], v[on_grid], a[on_grid] = X[k_on], V[k_on], A[k_on]
+        _set_columns(q, free, y), _set_columns(qd, free, v), _set_columns(qdd, free, a)
+    return q, qd, qdd, f
 
 
 def _set_columns(target: NDArray, cols: NDArray, values: NDArray) -> None:
@@ -275,23 +365,28 @@ def inverse_dynamics(
         q, qd, qdd, f = _prescribed_state(constraints, times_s)
     else:
         sol = integrate_reduced(model, constraints, support_dofs, float(times_s[-1]), options, progress)
-        q, qd, qdd = _resample(sol, constraints, free, times_s)
+        q, qd, qdd, f = _resample_with_f(sol, constraints, free, times_s)
         recorder.values("inverse/integration", {
             "steps": len(sol.t) - 1, "time_step_s": float(sol.t[1] - sol.t[0]),
             "newton_iterations": sol.newton_iterations, "newton_matrix_updates": sol.matrix_updates,
         })
     # First block row of Eq. 7: C_q^T lambda = Q_e - M q'' (C_q = selection).
     lam = applied_forces_batch(model, q, qd if options.damping else None)
-    lam -= inertia_forces(model, qdd)
+    # in place: every (n_t, n_dof) temporary costs ~1000 first-touch page faults at 10001 samples
+    if lam.dtype == np.float64 and lam.flags.c_contiguous and model.element_mass_matrices is not None:
+        compiled.subtract_inertia_into(lam, qdd, model.element_mass_matrices)
+    else:
+        lam -= inertia_forces(model, qdd)
     cols = _columns(c)
     actuation = np.zeros((len(times_s), n_dof))
     multipliers = lam[:, cols].copy()
-    actuation[:, cols] = -multipliers
+    _set_columns(actuation, c, -multipliers)
     if not c.size:
         residual = 0.0
-    elif f is None:
-        residual = float(np.max(np.abs(constraints.residual(times_s, q))))
-    else:  # C_s = q[c] - f(t) with the f just evaluated (Constraints.residual would evaluate it again)
+    elif q.dtype == np.float64:  # C_s = q[c] - f(t) with the f just evaluated (Constraints.residual would evaluate it again)
+        residual = float(compiled.max_abs_column_difference(q, np.ascontiguousarray(c, dtype=np.int64),
+                                                            np.ascontiguousarray(f, dtype=float)))
+    else:
         residual = float(np.max(np.abs(q[:, cols] - f)))
     return ActuationForces(
         times_s=times_s, q=q, qdot=qd, qddot=qdd, constrained_dofs=c, support_dofs=support_dofs,

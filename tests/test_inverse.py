@@ -154,3 +154,118 @@ def test_forward_check_converges_second_order_when_the_motion_is_not_quadratic()
     act = inverse_dynamics(model, cons, sup, np.linspace(0, 0.01, 201))
     errs = [forward_check(model, act, sup, InverseOptions(time_step_s=dt)).max_tracking_error_m for dt in (1e-3, 5e-4)]
     assert errs[1] < errs[0] / 3.0  # second order
+
+
+# --- the compiled step loop and resampling ---------------------------------------------------------
+def test_compiled_step_loop_repeats_the_python_loop_with_matrix_refreshes():
+    """The compiled modified-Newton loop against the plain Python loop with the einsum reference forces
+    (a model without the fused layout): the same iterations and Newton matrix refreshes (3 here: the
+    first matrix and two slow-contraction refreshes, so the resume path is exercised), the same states."""
+    import dataclasses
+
+    model, cons, sup = _setup(PARTIAL.replace("PROFILE", "paper_quadratic"))
+    reference = dataclasses.replace(model, fused_layout=None)
+    opts = InverseOptions(time_step_s=5e-4)
+    seen: list[list[float]] = [[], []]
+    a = integrate_reduced(model, cons, sup, 0.01, opts, progress=seen[0].append)
+    b = integrate_reduced(reference, cons, sup, 0.01, opts, progress=seen[1].append)
+    assert (a.newton_iterations, a.matrix_updates) == (b.newton_iterations, b.matrix_updates)
+    assert b.matrix_updates >= 3
+    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=1e-12 * np.abs(b.q).max())
+    np.testing.assert_allclose(a.qdot, b.qdot, rtol=0, atol=1e-11 * np.abs(b.qdot).max())
+    np.testing.assert_allclose(a.qddot, b.qddot, rtol=0, atol=1e-11 * np.abs(b.qddot).max())
+    np.testing.assert_allclose(seen[0], a.t[1:], rtol=0, atol=0)  # progress once per step, in order
+    assert seen[0] == seen[1]
+
+
+def test_compiled_step_loop_satisfies_the_free_equations_at_the_steps():
+    """At every step the converged state solves M_ii q_i'' = Q_i - M_ic f'' (residual from the einsum
+    reference forces, independent of the compiled kernel) to the Newton tolerance."""
+    model, cons, sup = _setup(PARTIAL.replace("PROFILE", "minimum_jerk"))
+    sol = integrate_reduced(model, cons, sup, 0.01, InverseOptions(time_step_s=2e-4))
+    free = np.setdiff1d(np.arange(model.n_dof), np.r_[cons.dofs, sup])
+    mesh = model.mesh
+    from pipeline.ancf.forces import assemble_vector, element_damping_forces, element_elastic_forces, _vectors
+
+    e, ed = _vectors(mesh, sol.q), _vectors(mesh, sol.qdot)
+    Q = assemble_vector(mesh, element_elastic_forces(model, e) + element_damping_forces(model, e, ed)) + model.gravity_force
+    r = (sol.qddot @ model.mass_matrix - Q)[:, free]
+    assert np.abs(r).max() < 1e-7 * np.abs(Q[:, free]).max()
+
+
+def test_step_loop_reports_non_convergence_with_the_time():
+    from pipeline.ancf import ConvergenceError
+
+    model, cons, sup = _setup(PARTIAL.replace("PROFILE", "paper_quadratic"))
+    with pytest.raises(ConvergenceError, match=r"t = 0\.0005 s did not converge in 1 Newton"):
+        integrate_reduced(model, cons, sup, 0.01, InverseOptions(time_step_s=5e-4, max_iterations=1))
+
+
+def test_compiled_lu_solve_matches_a_dense_solve_with_pivoting():
+    import scipy.linalg as sla
+
+    from pipeline.ancf import compiled
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(17, 17))
+    A[0, 0] = 1e-9  # forces a row interchange
+    b = rng.normal(size=17)
+    lu, piv = sla.lu_factor(A)
+    x = np.empty(17)
+    compiled.lu_solve_into(np.ascontiguousarray(lu), piv, b, x)
+    np.testing.assert_allclose(A @ x, b, atol=1e-12)
+
+
+def test_hermite_resampling_is_exact_for_quintics_and_matches_the_reference():
+    """Quintic Hermite reproduces any quintic (value, first and second derivative) exactly; the compiled
+    pass equals the array reference _hermite5; on-grid samples copy the grid rows."""
+    from pipeline.ancf import compiled
+    from pipeline.dynamics import _hermite5
+
+    rng = np.random.default_rng(7)
+    t = np.linspace(0.0, 0.01, 11)
+    coef = rng.normal(size=(6, 4))  # 4 columns, p_j(t) = sum_n c_nj (t / 0.01)^n
+
+    def poly(tt, der):
+        s = tt[:, None] / 0.01
+        out = 0.0
+        for n in range(der, 6):
+            fac = np.prod(np.arange(n - der + 1, n + 1)) if der else 1.0
+            out = out + coef[n] * fac * s ** (n - der) / 0.01**der
+        return out
+
+    X, V, A = poly(t, 0), poly(t, 1), poly(t, 2)
+    times = np.sort(np.r_[rng.uniform(0, 0.01, 200), t[3], 0.0, 0.01])
+    k = np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 2)
+    on_grid = np.abs(t[k] - times) <= 1e-14
+    cols = np.array([1, 2, 4, 6])
+    q, qd, qdd = (np.full((len(times), 7), np.nan) for _ in range(3))
+    compiled.hermite5_into(t, X, V, A, times, k, on_grid, cols, q, qd, qdd)
+    for got, der in ((q, 0), (qd, 1), (qdd, 2)):
+        exact = poly(times, der)
+        np.testing.assert_allclose(got[:, cols], exact, rtol=0, atol=1e-9 * np.abs(exact).max())
+    assert np.isnan(q[:, [0, 3, 5]]).all()  # other columns untouched
+    ref = _hermite5(t[k], t[k + 1], X[k], V[k], A[k], X[k + 1], V[k + 1], A[k + 1], times)
+    for got, r in zip((q, qd, qdd), ref):
+        r[on_grid] = got[on_grid][:, cols]
+        np.testing.assert_allclose(got[:, cols], r, rtol=0, atol=1e-12 * np.abs(r).max())
+    np.testing.assert_array_equal(q[on_grid][:, cols], X[k[on_grid]])
+
+
+def test_compiled_column_helpers_match_numpy():
+    """The in-place helpers of the inverse solve's last stage against plain numpy."""
+    from pipeline.ancf import compiled
+
+    rng = np.random.default_rng(11)
+    model = build_model(MESH, Material())
+    qdd = rng.normal(size=(70, MESH.n_dof))  # >= 64 samples: the threaded kernel
+    lam = rng.normal(size=qdd.shape)
+    expected = lam - qdd @ model.mass_matrix
+    compiled.subtract_inertia_into(lam, qdd, model.element_mass_matrices)
+    np.testing.assert_allclose(lam, expected, rtol=0, atol=1e-12 * np.abs(expected).max())
+    cols = np.array([2, 5, 9])
+    f = rng.normal(size=(70, 3))
+    q = rng.normal(size=(70, MESH.n_dof))
+    assert compiled.max_abs_column_difference(q, cols, f) == np.max(np.abs(q[:, cols] - f))
+    q[3, 5] = np.nan
+    assert np.isnan(compiled.max_abs_column_difference(q, cols, f))
