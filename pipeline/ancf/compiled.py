@@ -227,6 +227,17 @@ def lu_solve_into(lu, piv, b, out):
         out[i] = s / lu[i, i]
 
 
+@njit(inline="always")
+def _newton_correction(lu, piv, r, da, dq_da):
+    """da = -A^-1 r from the stored LU factors; returns the position-level size |da| dq/dq''."""
+    lu_solve_into(lu, piv, r, da)
+    s = 0.0
+    for j in range(da.shape[0]):
+        da[j] = -da[j]
+        s += da[j] * da[j]
+    return np.sqrt(s) * dq_da
+
+
 #: reduced_alpha_steps results
 STEPS_DONE, STEPS_NEED_MATRIX, STEPS_NOT_CONVERGED = 0, 1, 2
 
@@ -264,12 +275,7 @@ def reduced_alpha_steps(
         converged = False
         while istate[1] < max_iterations:
             if resume != 0:  # the caller has just factorized A at this iterate
-                lu_solve_into(lu, piv, r, da)
-                s = 0.0
-                for j in range(n):
-                    da[j] = -da[j]
-                    s += da[j] * da[j]
-                step = np.sqrt(s) * dq_da
+                step = _newton_correction(lu, piv, r, da, dq_da)
                 if resume == 1:
                     istate[2] += 1
                 istate[3] = 1
@@ -294,12 +300,7 @@ def reduced_alpha_steps(
                     istate[0] = k
                     istate[4] = 1
                     return STEPS_NEED_MATRIX
-                lu_solve_into(lu, piv, r, da)
-                s = 0.0
-                for j in range(n):
-                    da[j] = -da[j]
-                    s += da[j] * da[j]
-                step = np.sqrt(s) * dq_da
+                step = _newton_correction(lu, piv, r, da, dq_da)
                 istate[2] += 1
                 if istate[3] == 0 and istate[1] >= 2 and step > 0.5 * fstate[0]:  # slow contraction
                     istate[0] = k
