@@ -1,6 +1,6 @@
 """Cost of the ANCF force kernels and their Jacobians versus mesh size, and of batched forces.
 
-Run:  /work/venv/bin/python benchmarks/bench_forces.py [--repeats N]
+Run:  .venv/bin/python benchmarks/bench_forces.py [--repeats N]
 
 Times (median of repeats, wall clock) one evaluation of elastic + damping forces with the three
 Jacobians (elastic_tangent, damping_matrix, damping_stiffness) at a generic deformed configuration

@@ -1,19 +1,17 @@
 """Pressure stage cost: beta for every time sample, batched least squares, and the forward check.
 
-Run: /work/venv/bin/python benchmarks/bench_pressure.py
+Run: python benchmarks/bench_pressure.py
 """
 
 import sys
 import time
 from pathlib import Path
-from types import SimpleNamespace as NS
 
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from test_pressure_stage import chamber_per_element, paper_actuation, section  # noqa: E402
 
-from pipeline.pressure import build_layout, free_coordinates, least_squares_pressures, pressure_stage  # noqa: E402
+from pipeline.pressure import pressure_stage  # noqa: E402
 
 
 def best(fn, repeat=3):

@@ -1,6 +1,6 @@
 """Reconstruction speed and memory: 100 frames x 20,000 points, 8 and 64 elements, both methods.
 
-Run: /work/venv/bin/python benchmarks/bench_reconstruct.py
+Run: .venv/bin/python benchmarks/bench_reconstruct.py
 Two cases per mesh: the same material points in every frame (one factorization, the imaging/marker
 case) and different points per frame (one banded solve per frame). Peak memory is the tracemalloc
 peak of the reconstruction call (numpy allocations), input arrays excluded.

@@ -1,6 +1,6 @@
 """Recorder backends: write time and file size for a long run (10001 samples x 54 channels).
 
-Run: /work/venv/bin/python benchmarks/bench_record.py
+Run: .venv/bin/python benchmarks/bench_record.py
 """
 
 from __future__ import annotations

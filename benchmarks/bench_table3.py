@@ -6,7 +6,7 @@ partially constrained) 6, 8, 10 s and Example 2 (positions and gradients, fully 
 The partially constrained integration uses generalized-alpha steps of 2e-5 s (quintic Hermite to
 the output samples); the forward check uses pipeline.ancf.integrate at 1e-4 s steps.
 
-Run: /work/venv/bin/python benchmarks/bench_table3.py [--quick]
+Run: .venv/bin/python benchmarks/bench_table3.py [--quick]
 """
 
 from __future__ import annotations

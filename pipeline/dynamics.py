@@ -27,7 +27,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from .ancf import ConvergenceError, GeneralizedAlpha, integrate
+from .ancf import ConvergenceError, GeneralizedAlpha, free_dofs, integrate
 from .ancf import compiled
 from .ancf.forces import (
     BeamModel,
@@ -61,11 +61,19 @@ def applied_forces_batch(model: BeamModel, q: NDArray, qdot: NDArray | None = No
 
 
 # --- shared helpers -------------------------------------------------------------------------------
-def _complement(n_dof: int, *taken: NDArray) -> NDArray:
-    mask = np.ones(n_dof, dtype=bool)
-    for t in taken:
-        mask[np.asarray(t, dtype=int)] = False
-    return np.flatnonzero(mask)
+def interpolate_rows(times_s: NDArray, values: NDArray, t) -> NDArray:
+    """Piecewise-linear interpolation of rows (n_t, m) at times t (n,) -> (n, m), held at the ends."""
+    t = np.clip(np.atleast_1d(np.asarray(t, float)), times_s[0], times_s[-1])
+    k = np.clip(np.searchsorted(times_s, t, side="right") - 1, 0, len(times_s) - 2)
+    span = times_s[k + 1] - times_s[k]
+    a = np.where(span > 0, (t - times_s[k]) / np.where(span > 0, span, 1.0), 0.0)
+    return values[k] * (1 - a)[:, None] + values[k + 1] * a[:, None]
+
+
+def node_errors(n_nodes: int, q: NDArray, q_desired: NDArray) -> tuple[NDArray, NDArray]:
+    """Per sample and node: |r - r_d| (m) and max(|r_x - r_x,d|, |r_y - r_y,d|); (n, n_nodes) each."""
+    norms = np.linalg.norm((q - q_desired).reshape(len(q), n_nodes, 3, 2), axis=-1)  # [r, r_x, r_y]
+    return norms[..., 0], norms[..., 1:].max(axis=-1)
 
 
 def prescribed_state(constraints: Constraints, times_s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
@@ -163,7 +171,7 @@ def integrate_reduced(
     """Integrate M_ii q_i'' = Q_i - M_id f'' (coordinate partitioning) on a uniform grid."""
     n_dof = model.n_dof
     c = constraints.dofs
-    free = _complement(n_dof, c, support_dofs)
+    free = free_dofs(n_dof, c, support_dofs)
     n_steps = max(1, int(np.ceil(t_end / options.time_step_s - 1e-9)))
     dt = t_end / n_steps
     grid = np.arange(n_steps + 1) * dt
@@ -358,7 +366,7 @@ def inverse_dynamics(
     c = constraints.dofs
     if np.intersect1d(c, support_dofs).size:
         raise ValueError("driving constraints and supports overlap; drop the support dofs from the constraints")
-    free = _complement(n_dof, c, support_dofs)
+    free = free_dofs(n_dof, c, support_dofs)
     fully = free.size == 0
     f = None
     if fully:
@@ -410,7 +418,7 @@ def constraint_violations(actuation: ActuationForces, constraints: Constraints) 
 
 def free_equation_residual(model: BeamModel, actuation: ActuationForces, damping: bool = True) -> float:
     """Relative residual of M_ii q_i'' = Q_i - M_id f'' at the output samples (0 if fully constrained)."""
-    free = _complement(model.n_dof, actuation.constrained_dofs, actuation.support_dofs)
+    free = free_dofs(model.n_dof, actuation.constrained_dofs, actuation.support_dofs)
     if free.size == 0:
         return 0.0
     Q = applied_forces_batch(model, actuation.q, actuation.qdot if damping else None)
@@ -422,7 +430,7 @@ def free_equation_residual(model: BeamModel, actuation: ActuationForces, damping
 
 def generalized_free_forces(actuation: ActuationForces) -> NDArray:
     """Q_sd = B_di^T Q_ca (Eq. 19): the actuation on the non-support dofs, (n_t, n_dof - n_m)."""
-    free = _complement(actuation.q.shape[1], actuation.support_dofs)
+    free = free_dofs(actuation.q.shape[1], actuation.support_dofs)
     return actuation.actuation[:, free]
 
 
@@ -446,12 +454,6 @@ class TrackingReport:
     newton_iterations: int
 
 
-def _interp_rows(times: NDArray, values: NDArray, t: float) -> NDArray:
-    k = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2))
-    w = (t - times[k]) / (times[k + 1] - times[k])
-    return (1.0 - w) * values[k] + w * values[k + 1]
-
-
 def forward_check(
     model: BeamModel,
     actuation: ActuationForces,
@@ -472,18 +474,15 @@ def forward_check(
     Q_ca = actuation.actuation
 
     def force_fn(t, q, qdot):
-        return _interp_rows(t_in, Q_ca, t), None
+        return interpolate_rows(t_in, Q_ca, t)[0], None
 
     sol = integrate(
         model, actuation.q[0], actuation.qdot[0], t_end, dt, support_dofs, force_fn=force_fn,
         damping=options.damping, gravity=True, scheme=GeneralizedAlpha(options.rho_inf), progress=progress,
         tol=options.newton_tolerance,
     )
-    q_inv = np.array([_interp_rows(t_in, actuation.q, t) for t in sol.t])
-    n_nodes = model.mesh.n_nodes
-    d = (sol.q - q_inv).reshape(len(sol.t), n_nodes, 6)
-    pos = np.linalg.norm(d[..., 0:2], axis=-1)
-    grad = np.maximum(np.linalg.norm(d[..., 2:4], axis=-1), np.linalg.norm(d[..., 4:6], axis=-1))
+    q_inv = interpolate_rows(t_in, actuation.q, sol.t)
+    pos, grad = node_errors(model.mesh.n_nodes, sol.q, q_inv)
     report = TrackingReport(
         times_s=sol.t, q=sol.q, q_inverse=q_inv, position_error_m=pos, gradient_error=grad,
         max_tracking_error_m=float(pos.max()), max_gradient_error=float(grad.max()),

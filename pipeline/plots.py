@@ -9,9 +9,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
 
-from .ancf import Mesh, position_at  # noqa: E402
+from .ancf import Mesh, body_outline, position_at  # noqa: E402
 from .atomic import atomic_path  # noqa: E402
 
 MS = 1e3  # s -> ms for axes
@@ -23,15 +22,6 @@ def _save(fig, path: Path) -> None:
             fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
     finally:
         plt.close(fig)
-
-
-def _outline(mesh: Mesh, q: NDArray, n: int = 81) -> NDArray:
-    """Closed outline of the body (top edge, tip, bottom edge reversed, root): (m, 2) m."""
-    x1 = np.linspace(0.0, mesh.length_m, n)
-    h = 0.5 * mesh.height_m
-    top = position_at(mesh, q, x1, np.full(n, h))
-    bottom = position_at(mesh, q, x1, np.full(n, -h))
-    return np.concatenate([top, bottom[::-1], top[:1]])
 
 
 def node_displacements(path: Path, mesh: Mesh, times_s, q, fwd_times_s=None, fwd_q=None, n_snapshots: int = 6) -> None:
@@ -82,10 +72,10 @@ def final_shape(path: Path, mesh: Mesh, q0, q_end, fwd_q_end=None) -> None:
     """Initial and final body outlines: like Figs. 12, 16, 19."""
     fig, ax = plt.subplots(figsize=(6, 5))
     for q, style, label in ((q0, "-", "initial"), (q_end, "-", "final (inverse)")):
-        o = _outline(mesh, q)
+        o = body_outline(mesh, q, 81)
         ax.plot(o[:, 0], o[:, 1], style, label=label)
     if fwd_q_end is not None:
-        o = _outline(mesh, fwd_q_end)
+        o = body_outline(mesh, fwd_q_end, 81)
         ax.plot(o[:, 0], o[:, 1], "k--", lw=0.8, label="final (forward)")
     ax.set_aspect("equal")
     ax.set_xlabel("X (m)")

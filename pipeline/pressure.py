@@ -36,12 +36,13 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
-from .ancf import ConvergenceError, GeneralizedAlpha, Mesh, integrate
+from .ancf import ConvergenceError, GeneralizedAlpha, Mesh, free_dofs, integrate
 from .ancf.forces import BeamModel, element_elastic_tangent
 from .ancf.mesh import assemble_dense_batch
 from .ancf.shapes import gauss_legendre, shape_functions, shape_gradients
 from . import atomic
 from .artifacts import ActuationForces
+from .dynamics import interpolate_rows, node_errors
 from .record import NULL_RECORDER
 
 #: Rotation taking a tangent onto the normal on its right (clockwise by 90 degrees): the outward
@@ -436,22 +437,6 @@ class PressureResult:
         return float(np.max(np.abs(self.pressures_pa))) if self.pressures_pa.size else 0.0
 
 
-def free_coordinates(n_dof: int, support_dofs: ArrayLike) -> NDArray:
-    """Indices of the degrees of freedom q_i (B_di of Eq. 19 selects them): all but the supports."""
-    mask = np.ones(n_dof, dtype=bool)
-    mask[np.asarray(support_dofs, dtype=int)] = False
-    return np.flatnonzero(mask)
-
-
-def interpolate_rows(times_s: NDArray, values: NDArray, t: ArrayLike) -> NDArray:
-    """Piecewise-linear interpolation of rows (n_t, m) at times t (n,) -> (n, m), held at the ends."""
-    t = np.clip(np.atleast_1d(np.asarray(t, float)), times_s[0], times_s[-1])
-    k = np.clip(np.searchsorted(times_s, t, side="right") - 1, 0, len(times_s) - 2)
-    span = times_s[k + 1] - times_s[k]
-    a = np.where(span > 0, (t - times_s[k]) / np.where(span > 0, span, 1.0), 0.0)
-    return values[k] * (1 - a)[:, None] + values[k + 1] * a[:, None]
-
-
 def forward_pressure_only(
     model: BeamModel,
     layout: PressureLayout,
@@ -483,13 +468,6 @@ def forward_pressure_only(
         model, q0, v0, n_steps * (duration / n_steps), duration / n_steps, support_dofs, force_fn=force_fn,
         damping=damping, gravity=gravity, scheme=GeneralizedAlpha(rho_inf=rho_inf), progress=progress,
     )
-
-
-def node_errors(mesh: Mesh, q: NDArray, q_desired: NDArray) -> tuple[NDArray, NDArray]:
-    """Max over nodes of the position error (m) and of the gradient error, per sample: (n,), (n,)."""
-    d = (q - q_desired).reshape(len(q), mesh.n_nodes, 3, 2)
-    norms = np.linalg.norm(d, axis=-1)  # (n, nodes, [r, r_x, r_y])
-    return norms[:, :, 0].max(axis=1), norms[:, :, 1:].max(axis=(1, 2))
 
 
 def pressure_stage(
@@ -524,7 +502,7 @@ def pressure_stage(
                 f"actuation forces do not match the body: q {q.shape}, Q_ca {actuation.actuation.shape}, "
                 f"expected ({len(times)}, {mesh.n_dof}); run the inverse dynamics with the same mesh"
             )
-        free = free_coordinates(mesh.n_dof, support)
+        free = free_dofs(mesh.n_dof, support)
         force = np.asarray(actuation.actuation, float)[:, free]  # Q_sd (n_t, n_d), Eq. 19
         beta = layout.columns(q)[:, free, :]  # (n_t, n_d, n_ch)
         min_pa, max_pa = _field(section, "min_pa"), _field(section, "max_pa")
@@ -568,7 +546,7 @@ def pressure_stage(
                 )
                 t_f = times[0] + sol.t
                 desired = interpolate_rows(times, q, t_f)
-                pos_err, grad_err = node_errors(mesh, sol.q, desired)
+                pos_err, grad_err = (e.max(axis=1) for e in node_errors(mesh.n_nodes, sol.q, desired))
                 fwd = dict(
                     forward_times_s=t_f, forward_q=sol.q, position_error_m=pos_err,
                     pressure_tracking_error_m=float(pos_err.max()), final_error_m=float(pos_err[-1]),

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from . import atomic
-from .ancf import Material, build_model, position_at
+from .ancf import Material, body_outline, build_model
 from .artifacts import ActuationForces
 from .dynamics import (
     InverseOptions,
@@ -107,7 +107,7 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
             "height_m": mesh.height_m, "width_m": mesh.width_m, "law": material.law,
             "poisson_split": material.poisson_split, "gravity": plan.body.gravity,
         })
-        recorder.lines("model/reference_outline", [_outline(mesh, mesh.reference)], time_s=0.0)
+        recorder.lines("model/reference_outline", [body_outline(mesh, mesh.reference)], time_s=0.0)
     T = float(plan.motion.duration_s)
     times = sample_times(T, plan.output.sample_interval_s)
     options = InverseOptions(time_step_s=plan.solver.time_step_s, rho_inf=plan.solver.rho_inf,
@@ -195,14 +195,6 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
     return RunResult(out_dir, summary, actuation, tracking, ("summary.json",) + files, extras)
 
 
-def _outline(mesh, q, n: int = 41) -> np.ndarray:
-    x1 = np.linspace(0.0, mesh.length_m, n)
-    h = 0.5 * mesh.height_m
-    top = position_at(mesh, q, x1, np.full(n, h))
-    bottom = position_at(mesh, q, x1, np.full(n, -h))
-    return np.concatenate([top, bottom[::-1], top[:1]])
-
-
 def _log_inverse(recorder, mesh, actuation: ActuationForces, violations) -> None:
     t = actuation.times_s
     labels = [f"node{d // 6 + 1}.{COMPONENT_NAMES[d % 6]}" for d in actuation.constrained_dofs]
@@ -214,7 +206,7 @@ def _log_inverse(recorder, mesh, actuation: ActuationForces, violations) -> None
     recorder.series("inverse/q", t, actuation.q, [f"node{d // 6 + 1}.{COMPONENT_NAMES[d % 6]}" for d in range(mesh.n_dof)])
     recorder.values("inverse/constraint_violations", violations)
     for k in np.unique(np.linspace(0, len(t) - 1, min(len(t), 51)).round().astype(int)):
-        recorder.lines("inverse/shape", [_outline(mesh, actuation.q[k])], time_s=float(t[k]))
+        recorder.lines("inverse/shape", [body_outline(mesh, actuation.q[k])], time_s=float(t[k]))
         recorder.points("inverse/nodes", actuation.q[k].reshape(-1, 6)[:, :2], time_s=float(t[k]))
 
 

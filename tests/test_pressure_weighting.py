@@ -8,7 +8,8 @@ import pytest
 
 from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, elastic_forces, elastic_tangent, point_force, solve_static
 from pipeline.artifacts import ActuationForces
-from pipeline.pressure import build_layout, compliance_weighting, free_coordinates, pressure_stage
+from pipeline.ancf import free_dofs
+from pipeline.pressure import build_layout, compliance_weighting, pressure_stage
 
 L, H, W = 0.112, 0.015, 0.015
 MESH = Mesh.straight(8, L, H, W)
@@ -35,7 +36,7 @@ def _hold(q_target: np.ndarray) -> ActuationForces:
     act = -elastic_forces(MODEL, q)
     act[:, SUPPORT] = 0.0
     return ActuationForces(np.array([0.0, 1.0]), q, zero, zero, np.setdiff1d(np.arange(MESH.n_dof), SUPPORT),
-                           SUPPORT, act[:, free_coordinates(MESH.n_dof, SUPPORT)], np.zeros((2, 6)), act, True)
+                           SUPPORT, act[:, free_dofs(MESH.n_dof, SUPPORT)], np.zeros((2, 6)), act, True)
 
 
 def _node_error(q: np.ndarray, q_target: np.ndarray) -> float:
@@ -45,7 +46,7 @@ def _node_error(q: np.ndarray, q_target: np.ndarray) -> float:
 
 def test_weighting_is_the_position_rows_of_the_inverse_stiffness():
     q = _static(3e4)[None]
-    free = free_coordinates(MESH.n_dof, SUPPORT)
+    free = free_dofs(MESH.n_dof, SUPPORT)
     Wt = compliance_weighting(MODEL, q, free)[0]
     K_inv = np.linalg.inv(np.asarray(elastic_tangent(MODEL, q[0]))[np.ix_(free, free)])
     positions = np.flatnonzero(free % 6 < 2)

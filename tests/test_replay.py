@@ -137,7 +137,7 @@ def test_usage_errors_exit_2_and_keep_existing_output(run_dir, tmp_path):
 
 def test_real_subprocess(run_dir, tmp_path):
     out = tmp_path / "p.csv"
-    exe = str(Path(sys.executable).parent / "msc")  # /work/venv/bin/msc here, .venv/bin/msc in CI
+    exe = str(Path(sys.executable).parent / "msc")  # the msc installed next to this Python
     p = subprocess.run([exe, "replay", str(run_dir / "run.mcap"), "--topic", "/pressure/channels", "--csv", str(out)],
                        capture_output=True, text=True, timeout=60, env={**os.environ, **ENV})
     assert p.returncode == 0, p.stderr

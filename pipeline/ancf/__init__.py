@@ -16,6 +16,7 @@ from .forces import (
     elastic_tangent,
     point_force,
     position_at,
+    body_outline,
     strain_energy,
 )
 from .material import Material
@@ -24,6 +25,7 @@ from .shapes import shape_functions, shape_gradients, shape_matrix
 from .solve import (
     ConvergenceError,
     GeneralizedAlpha,
+    free_dofs,
     integrate,
     kinetic_energy,
     potential_energy,
@@ -31,7 +33,7 @@ from .solve import (
 )
 
 __all__ = [
-    "BeamModel", "ConvergenceError", "GeneralizedAlpha", "Material", "Mesh", "assemble_matrix",
+    "BeamModel", "body_outline", "ConvergenceError", "free_dofs", "GeneralizedAlpha", "Material", "Mesh", "assemble_matrix",
     "assemble_vector", "build_model", "clamped_dofs", "damping_forces", "damping_matrix",
     "damping_stiffness", "dissipation_power", "distributed_load", "elastic_forces", "elastic_tangent",
     "integrate", "kinetic_energy", "node_dofs", "pinned_dofs", "point_force", "position_at",

@@ -427,3 +427,12 @@ def position_at(mesh: Mesh, q: NDArray, x1: ArrayLike, x2: ArrayLike) -> NDArray
     s = shape_functions(local, np.broadcast_to(np.asarray(x2, float).ravel(), local.shape), mesh.element_length_m)
     e_vec = _vectors(mesh, q)[..., element, :, :]  # (..., n, 6, 2)
     return np.einsum("nk,...nki->...ni", s, e_vec)
+
+
+def body_outline(mesh: Mesh, q: NDArray, n: int = 41) -> NDArray:
+    """Closed outline of the body at q: top edge, tip, bottom edge reversed, root; (2n + 1, 2) m."""
+    x1 = np.linspace(0.0, mesh.length_m, n)
+    h = 0.5 * mesh.height_m
+    top = position_at(mesh, q, x1, np.full(n, h))
+    bottom = position_at(mesh, q, x1, np.full(n, -h))
+    return np.concatenate([top, bottom[::-1], top[:1]])

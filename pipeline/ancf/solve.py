@@ -42,9 +42,11 @@ class ConvergenceError(RuntimeError):
     """Newton did not converge; the message says where and what to try."""
 
 
-def free_dofs(n_dof: int, fixed: NDArray) -> NDArray:
+def free_dofs(n_dof: int, *fixed: NDArray) -> NDArray:
+    """Sorted indices of the coordinates in none of the given index sets (supports, constraints)."""
     mask = np.ones(n_dof, dtype=bool)
-    mask[np.asarray(fixed, dtype=int)] = False
+    for taken in fixed:
+        mask[np.asarray(taken, dtype=int)] = False
     return np.flatnonzero(mask)
 
 
