@@ -5,13 +5,21 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
-from typing import Annotated
+from enum import Enum
+from typing import Annotated, Optional
 
 import typer
 
 from .main import app
 
 EXIT_OK, EXIT_INPUT, EXIT_USAGE, EXIT_NUMERICAL = 0, 1, 2, 3
+
+
+class FigureFormat(str, Enum):
+    png = "png"
+    svg = "svg"
+    pdf = "pdf"
+    none = "none"
 
 
 class _Progress:
@@ -64,6 +72,10 @@ def _fmt(v) -> str:
 def control(
     plan_path: Annotated[Path, typer.Argument(metavar="PLAN.yaml", help="The motion/shape plan (see docs/control.md).")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Run folder for summary.json, timeseries.npz, CSVs, plots.")],
+    figures: Annotated[
+        Optional[FigureFormat], typer.Option("--figures", help="Write the run's figures in this format (PNG at 300 dpi), or none; "
+                                             "default: the plan's output.plots / output.figures.", case_sensitive=False)
+    ] = None,
     no_log: Annotated[bool, typer.Option("--no-log", help="Write no rerun/mcap logs.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress and no summary table.")] = False,
 ) -> None:
@@ -76,7 +88,7 @@ def control(
     """
     from contextlib import nullcontext
 
-    from pipeline.ancf import ConvergenceError
+    from pipeline.errors import ConvergenceError
     from pipeline.plan import PlanError, load_plan, plan_inputs
     from pipeline.run import run_plan
 
@@ -100,7 +112,8 @@ def control(
         recorder = _open_recorder(no_log, out, plan_path, plan_inputs(plan))
         context = recorder if hasattr(recorder, "__enter__") else nullcontext(recorder)
         with context as rec:
-            result = run_plan(plan, out, rec if rec is not None else recorder, progress)
+            result = run_plan(plan, out, rec if rec is not None else recorder, progress,
+                              figures=None if figures is None else figures.value)
     except ConvergenceError as exc:
         typer.echo(f"error: numerical failure: {exc}", err=True)
         raise typer.Exit(EXIT_NUMERICAL) from None

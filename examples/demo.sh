@@ -13,5 +13,5 @@ photos="$here/sample_images/pneunet"
 mkdir -p "$run"
 "$msc" reconstruct "$photos" --length 0.112 --elements 8 --out "$run/shapes.json"
 cp "$photos/plan.yaml" "$run/plan.yaml"
-"$msc" control "$run/plan.yaml" --out "$run"
+"$msc" control "$run/plan.yaml" --out "$run" --figures png
 echo "pressure schedule: $run/pressure.csv (time_s, pressure in Pa); logs: $run/run.rrd, $run/run.mcap"

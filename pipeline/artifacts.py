@@ -111,3 +111,33 @@ class ActuationForces:
     actuation: NDArray
     fully_constrained: bool
     constraint_residual: float = 0.0  # max |C_s| over the run (position level), m or dimensionless
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """Coordinate-driving constraints q[dofs] = f(t).
+
+    dofs: (n_c,) global dof indices (0-based); labels: one name per constraint ('node2.x', ...);
+    duration_s: T; initial_q: (n_dof,) the consistent initial configuration (reference with the
+    constrained dofs at f(0)).
+    """
+
+    dofs: NDArray
+    labels: tuple[str, ...]
+    duration_s: float
+    initial_q: NDArray = field(repr=False)
+    law: object = field(repr=False)
+    description: str = ""
+
+    @property
+    def n_constraints(self) -> int:
+        return len(self.dofs)
+
+    def evaluate(self, times_s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """f, f', f'' at times (n_t,): three arrays (n_t, n_c), exact derivatives."""
+        t = np.atleast_1d(np.asarray(times_s, dtype=float))
+        return self.law(t)
+
+    def residual(self, times_s: NDArray, q: NDArray) -> NDArray:
+        """C_s = q[c] - f(t): (n_t, n_c)."""
+        return np.asarray(q)[:, self.dofs] - self.evaluate(times_s)[0]

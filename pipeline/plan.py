@@ -125,7 +125,10 @@ class ConstraintSet(_Section):
 # --- output, solver -------------------------------------------------------------------------------
 class OutputSpec(_Section):
     sample_interval_s: PositiveFloat = 1e-5
-    plots: bool = True
+    # figures of the run (the paper's Figs. 7-12, 15-23 analogues): off unless asked, they cost ~0.1 s
+    # each plus matplotlib's import (0.45 s); `msc control --figures png|svg|pdf|none` overrides both
+    plots: bool = False
+    figures: Literal["png", "svg", "pdf"] = "png"  # format of the plots (PNG at 300 dpi)
     csv: bool = True
 
 

@@ -36,13 +36,16 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
-from .ancf import ConvergenceError, GeneralizedAlpha, Mesh, free_dofs, integrate
+from . import atomic
+from .ancf import Mesh, assemble_matrix, free_dofs, node_errors
+from .ancf.mesh import assemble_chain
+from .ancf import compiled
 from .ancf.forces import BeamModel, element_elastic_tangent
 from .ancf.mesh import assemble_dense_batch
 from .ancf.shapes import gauss_legendre, shape_functions, shape_gradients
-from . import atomic
 from .artifacts import ActuationForces
-from .dynamics import interpolate_rows, node_errors
+from .errors import ConvergenceError
+from .integrate import GeneralizedAlpha, Loads, integrate, interpolate_rows
 from .record import NULL_RECORDER
 
 #: Rotation taking a tangent onto the normal on its right (clockwise by 90 degrees): the outward
@@ -80,21 +83,23 @@ def split_at_element_borders(mesh: Mesh, start: ArrayLike, end: ArrayLike) -> li
     return [(points[i], points[i + 1]) for i in range(len(ts) - 1) if ts[i + 1] - ts[i] > 1e-14]
 
 
-def boundary_matrix(
+def boundary_blocks(
     mesh: Mesh,
     segments: Sequence[tuple[ArrayLike, ArrayLike]],
     rotation: NDArray,
     width_m: float,
     n_gauss: int = BOUNDARY_GAUSS_POINTS,
-) -> sp.csr_array:
-    """K = w * sum_segments int S^T R S_,t dt over straight material segments (global, n_dof x n_dof).
+) -> NDArray:
+    """Element blocks (n_el, 12, 12) of K = w * sum_segments int S^T R S_,t dt over straight material segments.
 
     ``K @ q`` is the generalized force of a unit pressure whose traction per current length is
-    ``R dr``; segments are (start, end) pairs of (x1, x2) points in the straight configuration.
+    ``R dr``; segments are (start, end) pairs of (x1, x2) points in the straight configuration. Each
+    piece lies in one element, so K is the assembly of these blocks (boundary_matrix).
     """
+    out = np.zeros((mesh.n_elements, 12, 12))
     pieces = [p for a, b in segments for p in split_at_element_borders(mesh, a, b)]
     if not pieces:
-        return sp.csr_array((mesh.n_dof, mesh.n_dof))
+        return out
     starts = np.array([p[0] for p in pieces])  # (n_s, 2)
     deltas = np.array([p[1] - p[0] for p in pieces])  # (n_s, 2) dx/dt on t in [0, 1]
     l = mesh.element_length_m
@@ -107,10 +112,19 @@ def boundary_matrix(
     ds_dt = np.einsum("sgkI,sI->sgk", shape_gradients(x1_local, x[..., 1], l), deltas)  # (n_s, g, 6)
     scalar = width_m * np.einsum("g,sgk,sgm->skm", wt, s, ds_dt)  # (n_s, 6, 6)
     blocks = np.einsum("skm,ij->skimj", scalar, rotation).reshape(len(pieces), 12, 12)
-    dofs = mesh.element_dofs[element]  # (n_s, 12)
-    rows = np.broadcast_to(dofs[:, :, None], blocks.shape)
-    cols = np.broadcast_to(dofs[:, None, :], blocks.shape)
-    return sp.coo_array((blocks.ravel(), (rows.ravel(), cols.ravel())), shape=(mesh.n_dof, mesh.n_dof)).tocsr()
+    np.add.at(out, element, blocks)
+    return out
+
+
+def boundary_matrix(
+    mesh: Mesh,
+    segments: Sequence[tuple[ArrayLike, ArrayLike]],
+    rotation: NDArray,
+    width_m: float,
+    n_gauss: int = BOUNDARY_GAUSS_POINTS,
+) -> sp.csr_array:
+    """K = w * sum_segments int S^T R S_,t dt (global, n_dof x n_dof CSR), the assembly of boundary_blocks."""
+    return sp.csr_array(assemble_matrix(mesh, boundary_blocks(mesh, segments, rotation, width_m, n_gauss), sparse=True))
 
 
 def rectangle_polygon(x1_start_m: float, x1_end_m: float, offset_m: float, height_m: float) -> NDArray:
@@ -126,22 +140,35 @@ def polygon_area(polygon: ArrayLike) -> float:
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
+def chamber_blocks(mesh: Mesh, polygon: ArrayLike, n_gauss: int = BOUNDARY_GAUSS_POINTS) -> NDArray:
+    """Element blocks (n_el, 12, 12) of the Nanson chamber matrix (chamber_matrix)."""
+    p = np.asarray(polygon, float)
+    if polygon_area(p) < 0.0:
+        p = p[::-1]
+    segments = [(p[i], p[(i + 1) % len(p)]) for i in range(len(p))]
+    return boundary_blocks(mesh, segments, ROTATE_RIGHT, mesh.width_m, n_gauss)
+
+
 def chamber_matrix(mesh: Mesh, polygon: ArrayLike, n_gauss: int = BOUNDARY_GAUSS_POINTS) -> sp.csr_array:
     """Nanson chamber matrix K with C_p(q) = K q = w dA_cavity/dq (Eq. 30-31, closed form).
 
     polygon: (n, 2) corners in material coordinates, either orientation. K is constant and symmetric.
     """
-    p = np.asarray(polygon, float)
-    if polygon_area(p) < 0.0:
-        p = p[::-1]
-    segments = [(p[i], p[(i + 1) % len(p)]) for i in range(len(p))]
-    return boundary_matrix(mesh, segments, ROTATE_RIGHT, mesh.width_m, n_gauss)
+    return sp.csr_array(assemble_matrix(mesh, chamber_blocks(mesh, polygon, n_gauss), sparse=True))
 
 
 def face_patch_matrix(
     mesh: Mesh, face: str, x1_start_m: float, x1_end_m: float, n_gauss: int = BOUNDARY_GAUSS_POINTS
 ) -> sp.csr_array:
-    """Matrix K_k of a uniform unit pressure on a patch of the top or bottom face: beta_k(q) = K_k q.
+    """Matrix K_k of a uniform unit pressure on a patch of the top or bottom face: beta_k(q) = K_k q
+    (the assembly of face_patch_blocks)."""
+    return sp.csr_array(assemble_matrix(mesh, face_patch_blocks(mesh, face, x1_start_m, x1_end_m, n_gauss), sparse=True))
+
+
+def face_patch_blocks(
+    mesh: Mesh, face: str, x1_start_m: float, x1_end_m: float, n_gauss: int = BOUNDARY_GAUSS_POINTS
+) -> NDArray:
+    """Element blocks (n_el, 12, 12) of a uniform unit pressure on a patch of the top or bottom face.
 
     Positive pressure pushes into the body: traction -p n_out, n_out = outward normal of the solid.
     Along increasing x1 the outward normal of the top face is on the left, of the bottom on the right.
@@ -154,7 +181,7 @@ def face_patch_matrix(
     else:
         raise ValueError(f"face must be 'top' or 'bottom', got {face!r}")
     segment = [((x1_start_m, x2), (x1_end_m, x2))]
-    return boundary_matrix(mesh, segment, -outward, mesh.width_m, n_gauss)
+    return boundary_blocks(mesh, segment, -outward, mesh.width_m, n_gauss)
 
 
 def linear_columns(matrices: Sequence, q: NDArray) -> NDArray:
@@ -249,8 +276,11 @@ def compliance_weighting(model: BeamModel, q: NDArray, free: NDArray) -> NDArray
     the plan, instead of the one closest in the mixed N / N m force norm of Eq. 29. The tangent
     stiffness K of every sample is assembled in one batched call.
     """
-    e_vec = model.mesh.gather(q).reshape(len(q), model.mesh.n_elements, 6, 2)
-    K = assemble_dense_batch(model.mesh, element_elastic_tangent(model, e_vec))[:, free][:, :, free]
+    if model.fused_layout is not None:
+        blocks = compiled.element_tangents_batch(q, None, model.fused_layout)
+    else:
+        blocks = element_elastic_tangent(model, model.mesh.gather(q).reshape(len(q), model.mesh.n_elements, 6, 2))
+    K = assemble_dense_batch(model.mesh, blocks)[:, free][:, :, free]
     positions = np.flatnonzero(free % 6 < 2)
     selector = np.zeros((len(positions), len(free)))
     selector[np.arange(len(positions)), positions] = 1.0
@@ -281,13 +311,22 @@ def relative_residual(beta: NDArray, p: NDArray, force: NDArray) -> tuple[NDArra
 class PressureLayout:
     """Pressure channels: a name and the constant matrix K_ch of each, with column c_ch(q) = K_ch q.
 
-    description: JSON-able layout (chambers or patches in material coordinates, m) for pressure.json.
+    element_blocks: (n_ch, n_el, 12, 12) the element blocks whose assembly is K_ch (what the
+    compiled integrators take); matrices: the assembled K_ch (CSR); description: JSON-able layout
+    (chambers or patches in material coordinates, m) for pressure.json.
     """
 
     mode: str
     channel_names: tuple[str, ...]
-    matrices: tuple = field(repr=False)
+    element_blocks: NDArray = field(repr=False)
     description: list = field(default_factory=list)
+    matrices: tuple = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        blocks = np.ascontiguousarray(self.element_blocks, dtype=float)
+        blocks.setflags(write=False)
+        object.__setattr__(self, "element_blocks", blocks)
+        object.__setattr__(self, "matrices", tuple(sp.csr_array(assemble_chain(b, sparse=True)) for b in blocks))
 
     def columns(self, q: NDArray) -> NDArray:
         """beta(q) over all coordinates: (n_t, n_dof) -> (n_t, n_dof, n_ch)."""
@@ -374,7 +413,7 @@ def build_layout(mesh: Mesh, section: Any) -> PressureLayout:
         if not chambers:
             raise ValueError(f"pressure.mode is {mode!r} but pressure.chambers is empty; describe at least one chamber")
         polys = [chamber_polygon(mesh, c, i) for i, c in enumerate(chambers)]
-        mats = [chamber_matrix(mesh, p) for p in polys]
+        blocks = [chamber_blocks(mesh, p) for p in polys]
         lines = [str(_field(c, "line", "main")) for c in chambers]
         desc = [
             {"index": i, "line": lines[i], "polygon_m": polys[i].tolist(),
@@ -382,18 +421,18 @@ def build_layout(mesh: Mesh, section: Any) -> PressureLayout:
             for i in range(len(polys))
         ]
         if mode == "shared":
-            return PressureLayout(mode, ("shared",), (sum(mats),), desc)
+            return PressureLayout(mode, ("shared",), np.array([sum(blocks)]), desc)
         names = tuple(dict.fromkeys(lines))  # first-seen order
-        grouped = tuple(sum(m for m, ln in zip(mats, lines) if ln == name) for name in names)
+        grouped = np.array([sum(b for b, ln in zip(blocks, lines) if ln == name) for name in names])
         return PressureLayout(mode, names, grouped, desc)
     if mode == "space_dependent":
         if not points:
             raise ValueError("pressure.mode is 'space_dependent' but pressure.points is empty; list the pressure points")
         rows = _patches(mesh, points)
-        mats = tuple(face_patch_matrix(mesh, face, a, b) for face, _, a, b in rows)
+        blocks = np.array([face_patch_blocks(mesh, face, a, b) for face, _, a, b in rows])
         names = tuple(f"p{k + 1}_{face}" for k, (face, *_rest) in enumerate(rows))
         desc = [{"channel": n, "face": f, "x1_m": x, "patch_m": [a, b]} for n, (f, x, a, b) in zip(names, rows)]
-        return PressureLayout(mode, names, mats, desc)
+        return PressureLayout(mode, names, blocks, desc)
     raise ValueError(f"pressure.mode must be 'shared', 'per_line' or 'space_dependent', got {mode!r}")
 
 
@@ -453,19 +492,16 @@ def forward_pressure_only(
 ):
     """Simulate the body driven by the pressure schedule alone (and held at its supports).
 
-    The pressure is interpolated linearly in time; the pressure force is a follower load
-    sum p_ch(t) K_ch q with Jacobian sum p_ch(t) K_ch. Returns a DynamicSolution on t0 + k dt.
+    The pressure is interpolated linearly in time; the pressure force is the follower load
+    sum p_ch(t) K_ch q (pipeline.integrate, compiled). Returns a DynamicSolution on t0 + k dt.
     """
     t0 = float(times_s[0])
     duration = float(times_s[-1] - t0)
-
-    def force_fn(t: float, q: NDArray, qdot: NDArray):
-        p = interpolate_rows(times_s, pressures_pa, t0 + t)[0]
-        return layout.force(q, p), layout.jacobian(p)
-
     n_steps = max(1, int(round(duration / dt_s)))
+    loads = Loads(pressure_times_s=np.asarray(times_s, float) - t0, pressures_pa=pressures_pa,
+                  chamber_blocks=layout.element_blocks)
     return integrate(
-        model, q0, v0, n_steps * (duration / n_steps), duration / n_steps, support_dofs, force_fn=force_fn,
+        model, q0, v0, n_steps * (duration / n_steps), duration / n_steps, support_dofs, loads=loads,
         damping=damping, gravity=gravity, scheme=GeneralizedAlpha(rho_inf=rho_inf), progress=progress,
     )
 
@@ -598,8 +634,9 @@ def pressure_csv_text(result: PressureResult) -> str:
     return "\n".join([header] + rows) + "\n"
 
 
-def write_pressure_outputs(result: PressureResult, out_dir: Path, plots: bool = True) -> dict:
-    """Write pressure.csv, pressure.json and PNG plots into out_dir (atomically); return summary figures."""
+def write_pressure_outputs(result: PressureResult, out_dir: Path, figures: str = "png") -> dict:
+    """Write pressure.csv, pressure.json and the figures ("png", "svg", "pdf" or "none") into out_dir
+    (atomically); return the summary figures."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     atomic.write_text(out / "pressure.csv", pressure_csv_text(result))
@@ -621,9 +658,22 @@ def write_pressure_outputs(result: PressureResult, out_dir: Path, plots: bool = 
     }
     atomic.write_text(out / "pressure.json", json.dumps(meta, indent=2) + "\n")
     files = ["pressure.csv", "pressure.json"]
-    if plots:
-        from .pressure_plots import plot_pressure_outputs
+    if figures != "none":
+        from . import figures as fg
 
-        files += plot_pressure_outputs(result, out)
+        with fg.FigureWriter(out, figures) as writer:
+            made = [
+                writer.save(fg.pressure_schedule(result.times_s, result.pressures_pa, result.channel_names,
+                                                 result.bounds, result.mode), "pressure"),
+                writer.save(fg.series_plot(result.times_s, result.residual, "|Q_sd - beta p| / |Q_sd| (-)",
+                                           "Share of the generalized force left unexplained "
+                                           f"(run: {result.pressure_residual:.3g})"), "pressure_residual"),
+            ]
+            if result.position_error_m is not None:
+                made.append(writer.save(fg.series_plot(result.forward_times_s, result.position_error_m,
+                                                       "max node position error (mm)",
+                                                       "Forward simulation with the pressure alone vs the desired "
+                                                       "motion", scale=1e3), "pressure_tracking"))
+        files += [f.name for f in made]
     summary["pressure_files"] = files
     return summary

@@ -68,9 +68,16 @@ def sample_times(duration_s: float, interval_s: float) -> np.ndarray:
     return np.linspace(0.0, duration_s, n + 1)
 
 
-def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | None = None) -> RunResult:
-    """Build the body, the constraints, solve the inverse dynamics, check forward, write the outputs."""
+def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | None = None,
+             figures: str | None = None) -> RunResult:
+    """Build the body, the constraints, solve the inverse dynamics, check forward, write the outputs.
+
+    figures: "png", "svg", "pdf" or "none" (default: plan.output.figures, or none when plan.output.plots
+    is false).
+    """
     out_dir = Path(out_dir)
+    if figures is None:
+        figures = plan.output.figures if plan.output.plots else "none"
     out_dir.mkdir(parents=True, exist_ok=True)
     seconds: dict[str, float] = {}
 
@@ -183,12 +190,12 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
                 model, supports, actuation, plan.pressure, recorder, inner_progress,
                 forward_dt_s=plan.solver.forward_time_step_s or plan.solver.time_step_s, rho_inf=plan.solver.rho_inf,
             )
-            summary.update(write_pressure_outputs(pressure, out_dir))
+            summary.update(write_pressure_outputs(pressure, out_dir, figures=figures))
             extras["pressure"] = pressure
 
     # --- outputs ---------------------------------------------------------------------------------
     with stage("outputs"):
-        files = _write_outputs(plan, out_dir, mesh, actuation, tracking)
+        files = _write_outputs(plan, out_dir, mesh, actuation, tracking, figures)
     summary["stage_seconds"] = {k: round(v, 6) for k, v in seconds.items()}
     atomic.write_text(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     recorder.values("run/summary", {k: v for k, v in summary.items() if not isinstance(v, dict)})
@@ -210,7 +217,7 @@ def _log_inverse(recorder, mesh, actuation: ActuationForces, violations) -> None
         recorder.points("inverse/nodes", actuation.q[k].reshape(-1, 6)[:, :2], time_s=float(t[k]))
 
 
-def _write_outputs(plan: Plan, out_dir: Path, mesh, actuation: ActuationForces, tracking) -> tuple[str, ...]:
+def _write_outputs(plan: Plan, out_dir: Path, mesh, actuation: ActuationForces, tracking, figures: str) -> tuple[str, ...]:
     t = actuation.times_s
     files = []
     arrays = dict(
@@ -223,7 +230,7 @@ def _write_outputs(plan: Plan, out_dir: Path, mesh, actuation: ActuationForces, 
         arrays.update(forward_times_s=tracking.times_s, forward_q=tracking.q,
                       forward_position_error_m=tracking.position_error_m, forward_gradient_error=tracking.gradient_error)
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    np.savez(buf, **arrays)  # uncompressed: float noise compresses by 10-20 % and zlib took 0.1-1 s
     atomic.write_bytes(out_dir / "timeseries.npz", buf.getvalue())
     files.append("timeseries.npz")
     if plan.output.csv:
@@ -234,19 +241,22 @@ def _write_outputs(plan: Plan, out_dir: Path, mesh, actuation: ActuationForces, 
         header = ["time_s"] + [f"node{d // 6 + 1}_{COMPONENT_NAMES[d % 6]}_{units[d % 6]}" for d in range(mesh.n_dof)]
         atomic.write_text(out_dir / "nodes.csv", _csv_text(header, np.column_stack([t, actuation.q])))
         files += ["actuation.csv", "nodes.csv"]
-    if plan.output.plots:
-        from . import plots
+    if figures != "none":
+        from . import figures as fg
 
         ft = None if tracking is None else tracking.times_s
         fq = None if tracking is None else tracking.q
-        plots.node_displacements(out_dir / "displacements.png", mesh, t, actuation.q, ft, fq)
-        plots.gradient_norms(out_dir / "norm_r_x.png", "r_x", t, actuation.q, ft, fq)
-        plots.gradient_norms(out_dir / "norm_r_y.png", "r_y", t, actuation.q, ft, fq)
-        plots.final_shape(out_dir / "final_shape.png", mesh, actuation.q[0], actuation.q[-1], None if fq is None else fq[-1])
         node = min(5, mesh.n_nodes)
-        plots.node_forces(out_dir / f"forces_node{node}.png", t, actuation.actuation, node)
-        files += ["displacements.png", "norm_r_x.png", "norm_r_y.png", "final_shape.png", f"forces_node{node}.png"]
-        if tracking is not None:
-            plots.tracking_error(out_dir / "tracking_error.png", tracking.times_s, tracking.position_error_m)
-            files.append("tracking_error.png")
+        with fg.FigureWriter(out_dir, figures) as writer:
+            made = [
+                writer.save(fg.node_displacements(mesh, t, actuation.q, ft, fq), "displacements"),
+                writer.save(fg.gradient_norms("r_x", t, actuation.q, ft, fq), "norm_r_x"),
+                writer.save(fg.gradient_norms("r_y", t, actuation.q, ft, fq), "norm_r_y"),
+                writer.save(fg.final_shape(mesh, actuation.q[0], actuation.q[-1], None if fq is None else fq[-1]),
+                            "final_shape"),
+                writer.save(fg.node_forces(t, actuation.actuation, node), f"forces_node{node}"),
+            ]
+            if tracking is not None:
+                made.append(writer.save(fg.tracking_error(tracking.times_s, tracking.position_error_m), "tracking_error"))
+        files += [f.name for f in made]
     return tuple(files)

@@ -1,7 +1,7 @@
 """Rheonomic (driving) constraints from a plan: C_s = q[c] - f(t) = 0 (paper Eq. 3-4, 33-35).
 
 Coordinate-driving constraints have C_sq = a selection matrix, C_st = -f'(t) and Q_d = f''(t)
-exactly (ancf-reference.md section 7), so the whole trajectory is f, f', f'' at the constrained dofs.
+exactly (paper Eq. 6 with C_s linear in q), so the whole trajectory is f, f', f'' at the constrained dofs.
 
 Two kinds of f:
 * the paper's quarter-circle law (Sect. 9.2): node i at x1_i goes to the angle
@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from scipy.interpolate import make_interp_spline
 
 from .ancf import Mesh, node_dofs
-from .artifacts import NodalFrames
+from .artifacts import Constraints, NodalFrames
 from .plan import Plan
 
 
@@ -147,36 +147,6 @@ class _PolarKeyframeLaw:
             q = np.concatenate([r[:, :, None, :], g.reshape(len(t), self.n_nodes, 2, 2)], axis=2)
             out.append(q.reshape(len(t), -1)[:, self.dofs])
         return tuple(out)
-
-
-@dataclass(frozen=True)
-class Constraints:
-    """Coordinate-driving constraints q[dofs] = f(t).
-
-    dofs: (n_c,) global dof indices (0-based); labels: one name per constraint ('node2.x', ...);
-    duration_s: T; initial_q: (n_dof,) the consistent initial configuration (reference with the
-    constrained dofs at f(0)).
-    """
-
-    dofs: NDArray
-    labels: tuple[str, ...]
-    duration_s: float
-    initial_q: NDArray = field(repr=False)
-    law: object = field(repr=False)
-    description: str = ""
-
-    @property
-    def n_constraints(self) -> int:
-        return len(self.dofs)
-
-    def evaluate(self, times_s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        """f, f', f'' at times (n_t,): three arrays (n_t, n_c), exact derivatives."""
-        t = np.atleast_1d(np.asarray(times_s, dtype=float))
-        return self.law(t)
-
-    def residual(self, times_s: NDArray, q: NDArray) -> NDArray:
-        """C_s = q[c] - f(t): (n_t, n_c)."""
-        return np.asarray(q)[:, self.dofs] - self.evaluate(times_s)[0]
 
 
 COMPONENT_NAMES = ("x", "y", "r_x1", "r_x2", "r_y1", "r_y2")

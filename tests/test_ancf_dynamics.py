@@ -1,4 +1,4 @@
-"""Forward dynamics of the planar ANCF beam (pipeline.ancf.integrate, generalized-alpha): energy
+"""Forward dynamics of the planar ANCF beam (pipeline.integrate.integrate, generalized-alpha): energy
 conservation without damping, monotone decay and the energy balance with Navier-Stokes damping,
 and the period of a small free vibration against the generalized eigenproblem K v = w^2 M v
 (and Euler-Bernoulli for a slender beam)."""
@@ -9,15 +9,14 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
+from pipeline.integrate import GeneralizedAlpha, integrate
 from pipeline.ancf import (
-    GeneralizedAlpha,
     Material,
     Mesh,
     build_model,
     clamped_dofs,
     dissipation_power,
     elastic_tangent,
-    integrate,
     kinetic_energy,
     node_dofs,
     pinned_dofs,

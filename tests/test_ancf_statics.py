@@ -9,6 +9,7 @@ import pytest
 
 from elastica import cantilever_tip
 from fem_reference import BeamProblem, tip_displacement
+from pipeline.integrate import solve_static
 from pipeline.ancf import (
     Material,
     Mesh,
@@ -17,7 +18,6 @@ from pipeline.ancf import (
     elastic_tangent,
     node_dofs,
     point_force,
-    solve_static,
 )
 
 E_PA = 1.2e6

@@ -48,7 +48,7 @@ def test_usage_error_exits_2():
 
 
 def test_numerical_failure_exits_3(tmp_path, monkeypatch):
-    from pipeline.ancf import ConvergenceError
+    from pipeline.errors import ConvergenceError
     import pipeline.run
 
     def boom(*args, **kwargs):
@@ -78,7 +78,7 @@ def test_run_folder_that_cannot_be_written_is_an_input_error(tmp_path, monkeypat
     """An OSError while writing the run folder (read-only, full disk) is one message, exit 1."""
     import pipeline.run
 
-    def read_only(plan, out, recorder, progress):
+    def read_only(plan, out, recorder, progress, **options):
         raise PermissionError(13, "Permission denied", str(out / "summary.json"))
 
     monkeypatch.setattr(pipeline.run, "run_plan", read_only)

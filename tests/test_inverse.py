@@ -4,14 +4,16 @@ import numpy as np
 import pytest
 
 from pipeline.ancf import (
-    Material, Mesh, build_model, clamped_dofs, damping_forces, elastic_forces, point_force, solve_static,
+    Material, Mesh, build_model, clamped_dofs, damping_forces, elastic_forces, point_force,
 )
+from pipeline.integrate import solve_static
 from pipeline.dynamics import (
     InverseOptions, applied_forces_batch, constraint_violations, forward_check, generalized_free_forces,
     integrate_reduced, inverse_dynamics,
 )
 from pipeline.plan import parse_plan
-from pipeline.trajectory import Constraints, build_constraints, build_mesh, support_dofs_of
+from pipeline.artifacts import Constraints
+from pipeline.trajectory import build_constraints, build_mesh, support_dofs_of
 
 MESH = Mesh.straight(4, 0.5, 0.2, 0.015)
 
@@ -158,24 +160,24 @@ def test_forward_check_converges_second_order_when_the_motion_is_not_quadratic()
 
 # --- the compiled step loop and resampling ---------------------------------------------------------
 def test_compiled_step_loop_repeats_the_python_loop_with_matrix_refreshes():
-    """The compiled modified-Newton loop against the plain Python loop with the einsum reference forces
-    (a model without the fused layout): the same iterations and Newton matrix refreshes (3 here: the
-    first matrix and two slow-contraction refreshes, so the resume path is exercised), the same states."""
-    import dataclasses
+    """The compiled modified-Newton loop (banded LU, analytic tangents) against the Python loop of
+    tests/oracle_integrators.py (dense LU, einsum tangents, complex-step damping stiffness) with the
+    same refresh rule: the same Newton matrix factorizations (the first matrix and slow-contraction
+    refreshes, so the refresh path is exercised), the same states."""
+    from oracle_integrators import reduced_python
 
     model, cons, sup = _setup(PARTIAL.replace("PROFILE", "paper_quadratic"))
-    reference = dataclasses.replace(model, fused_layout=None)
     opts = InverseOptions(time_step_s=5e-4)
-    seen: list[list[float]] = [[], []]
-    a = integrate_reduced(model, cons, sup, 0.01, opts, progress=seen[0].append)
-    b = integrate_reduced(reference, cons, sup, 0.01, opts, progress=seen[1].append)
-    assert (a.newton_iterations, a.matrix_updates) == (b.newton_iterations, b.matrix_updates)
-    assert b.matrix_updates >= 3
-    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=1e-12 * np.abs(b.q).max())
-    np.testing.assert_allclose(a.qdot, b.qdot, rtol=0, atol=1e-11 * np.abs(b.qdot).max())
-    np.testing.assert_allclose(a.qddot, b.qddot, rtol=0, atol=1e-11 * np.abs(b.qddot).max())
-    np.testing.assert_allclose(seen[0], a.t[1:], rtol=0, atol=0)  # progress once per step, in order
-    assert seen[0] == seen[1]
+    seen: list[float] = []
+    a = integrate_reduced(model, cons, sup, 0.01, opts, progress=seen.append)
+    f, fd, fdd = cons.evaluate(a.t)
+    q, qd, qdd, factorizations = reduced_python(model, cons.dofs, f, fd, fdd, sup, a.t, tol=opts.newton_tolerance)
+    assert a.matrix_updates == factorizations
+    assert factorizations >= 2
+    np.testing.assert_allclose(a.q, q, rtol=0, atol=1e-12 * np.abs(q).max())
+    np.testing.assert_allclose(a.qdot, qd, rtol=0, atol=1e-11 * np.abs(qd).max())
+    np.testing.assert_allclose(a.qddot, qdd, rtol=0, atol=1e-10 * np.abs(qdd).max())
+    np.testing.assert_allclose(seen, a.t[1:], rtol=0, atol=0)  # progress once per step, in order
 
 
 def test_compiled_step_loop_satisfies_the_free_equations_at_the_steps():
@@ -194,33 +196,44 @@ def test_compiled_step_loop_satisfies_the_free_equations_at_the_steps():
 
 
 def test_step_loop_reports_non_convergence_with_the_time():
-    from pipeline.ancf import ConvergenceError
+    from pipeline.errors import ConvergenceError
 
     model, cons, sup = _setup(PARTIAL.replace("PROFILE", "paper_quadratic"))
     with pytest.raises(ConvergenceError, match=r"t = 0\.0005 s did not converge in 1 Newton"):
         integrate_reduced(model, cons, sup, 0.01, InverseOptions(time_step_s=5e-4, max_iterations=1))
 
 
-def test_compiled_lu_solve_matches_a_dense_solve_with_pivoting():
-    import scipy.linalg as sla
-
-    from pipeline.ancf import compiled
+@pytest.mark.parametrize("n, kl, ku", [(1, 0, 0), (17, 16, 16), (40, 3, 7), (120, 11, 11)])
+def test_band_lu_matches_a_dense_solve_with_pivoting(n, kl, ku):
+    """The compiled banded LU (LAPACK gbtf2/gbtrs layout) against numpy's dense solve, on random band
+    matrices whose first pivot is tiny (so rows must be interchanged)."""
+    from pipeline.integrate.linalg import band_from_dense, band_lu_factor, band_lu_solve
 
     rng = np.random.default_rng(3)
-    A = rng.normal(size=(17, 17))
-    A[0, 0] = 1e-9  # forces a row interchange
-    b = rng.normal(size=17)
-    lu, piv = sla.lu_factor(A)
-    x = np.empty(17)
-    compiled.lu_solve_into(np.ascontiguousarray(lu), piv, b, x)
-    np.testing.assert_allclose(A @ x, b, atol=1e-12)
+    i, j = np.indices((n, n))
+    A = np.where((j - i <= ku) & (i - j <= kl), rng.normal(size=(n, n)), 0.0)
+    A[0, 0] = 1e-9
+    b = rng.normal(size=n)
+    ab, piv = band_from_dense(A, kl, ku), np.zeros(n, dtype=np.int64)
+    assert band_lu_factor(ab, kl, ku, piv) == 0
+    x = b.copy()
+    band_lu_solve(ab, kl, ku, piv, x)
+    np.testing.assert_allclose(A @ x, b, atol=1e-10)
+    np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-8, atol=1e-10)
+
+
+def test_band_lu_reports_a_singular_matrix():
+    from pipeline.integrate.linalg import band_from_dense, band_lu_factor
+
+    A = np.diag([1.0, 0.0, 2.0])
+    assert band_lu_factor(band_from_dense(A, 1, 1), 1, 1, np.zeros(3, dtype=np.int64)) == 2
 
 
 def test_hermite_resampling_is_exact_for_quintics_and_matches_the_reference():
     """Quintic Hermite reproduces any quintic (value, first and second derivative) exactly; the compiled
-    pass equals the array reference _hermite5; on-grid samples copy the grid rows."""
-    from pipeline.ancf import compiled
-    from pipeline.dynamics import _hermite5
+    pass equals the array reference hermite5; on-grid samples copy the grid rows."""
+    from pipeline.integrate import tables as compiled
+    from pipeline.integrate.tables import hermite5 as _hermite5
 
     rng = np.random.default_rng(7)
     t = np.linspace(0.0, 0.01, 11)
@@ -255,6 +268,7 @@ def test_hermite_resampling_is_exact_for_quintics_and_matches_the_reference():
 def test_compiled_column_helpers_match_numpy():
     """The in-place helpers of the inverse solve's last stage against plain numpy."""
     from pipeline.ancf import compiled
+    from pipeline.integrate.tables import max_abs_column_difference
 
     rng = np.random.default_rng(11)
     model = build_model(MESH, Material())
@@ -266,6 +280,6 @@ def test_compiled_column_helpers_match_numpy():
     cols = np.array([2, 5, 9])
     f = rng.normal(size=(70, 3))
     q = rng.normal(size=(70, MESH.n_dof))
-    assert compiled.max_abs_column_difference(q, cols, f) == np.max(np.abs(q[:, cols] - f))
+    assert max_abs_column_difference(q, cols, f) == np.max(np.abs(q[:, cols] - f))
     q[3, 5] = np.nan
-    assert np.isnan(compiled.max_abs_column_difference(q, cols, f))
+    assert np.isnan(max_abs_column_difference(q, cols, f))

@@ -43,8 +43,9 @@ def test_forward_tracks_inverse_examples_2_to_4(runs):
 def test_example1_is_partial_and_tracks(runs):
     s = runs[1][0].summary
     assert not s["fully_constrained"] and s["n_constraints"] == 16
-    # inverse at 2e-5 s steps, forward at 1e-4 s with another integrator: ~0.4 % of L (reported in docs)
-    assert s["max_tracking_error_m"] < 1e-2 * L
+    # inverse and forward at 2e-5 s steps: the forward check reproduces the inverse's discrete motion
+    # (measured 2.4e-9 m; at 1e-4 s forward steps it is 0.375 % of L, converging as dt^2, docs/control.md)
+    assert s["max_tracking_error_m"] < 1e-3 * L
 
 
 def test_example1_gradients_drift_from_unit_length(runs):

@@ -10,7 +10,9 @@ from types import SimpleNamespace as NS
 import numpy as np
 import pytest
 
-from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, damping_forces, elastic_forces, integrate
+from oracle_integrators import integrate_python
+from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, damping_forces, elastic_forces
+from types import SimpleNamespace as _NS
 from pipeline.artifacts import ActuationForces
 from pipeline.pressure import build_layout, pressure_stage, write_pressure_outputs
 from pipeline.record import MemoryRecorder
@@ -78,7 +80,8 @@ def test_round_trip_recovers_the_pressure_and_tracks_the_motion():
     K = layout.matrices[0]
     force_fn = lambda t, q, v: (p_true(t) * (K @ q), p_true(t) * K)
     support = clamped_dofs(0)
-    sol = integrate(model, mesh.reference, np.zeros(mesh.n_dof), T, dt, support, force_fn=force_fn)
+    sol = _NS(**dict(zip(("t", "q", "qdot", "qddot"), integrate_python(model, mesh.reference, np.zeros(mesh.n_dof), T, dt,
+                                                                         support, force_fn=force_fn))))
     act = actuation_from(model, support, sol.t, sol.q, sol.qdot, sol.qddot)
     rec = MemoryRecorder()
     ticks = []

@@ -6,7 +6,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, elastic_forces, elastic_tangent, point_force, solve_static
+from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, elastic_forces, elastic_tangent, point_force
+from pipeline.integrate import solve_static
 from pipeline.artifacts import ActuationForces
 from pipeline.ancf import free_dofs
 from pipeline.pressure import build_layout, compliance_weighting, pressure_stage
@@ -25,8 +26,8 @@ LAYOUT = build_layout(MESH, SECTION)
 
 
 def _static(p: float, extra=None) -> np.ndarray:
-    follower = lambda t, q, v: (LAYOUT.force(q, [p]), LAYOUT.jacobian([p]).toarray())  # noqa: E731
-    return solve_static(MODEL, SUPPORT, load=extra, follower=follower, gravity=False, load_steps=4).q
+    return solve_static(MODEL, SUPPORT, load=extra, pressures_pa=[p], chamber_blocks=LAYOUT.element_blocks,
+                        gravity=False, load_steps=4).q
 
 
 def _hold(q_target: np.ndarray) -> ActuationForces:

@@ -16,7 +16,7 @@ motion:
   profile: paper_quadratic
 constraints: all_positions
 output: {sample_interval_s: 1.0e-5}
-solver: {time_step_s: 2.0e-5, forward_time_step_s: 1.0e-4, rho_inf: 0.5, forward_check: true}
+solver: {time_step_s: 2.0e-5, forward_time_step_s: 2.0e-5, rho_inf: 0.5, forward_check: true}
 pressure:
   # The paper gives no chamber geometry (Fig. 5 only shows an offset cavity). Stated layout: one cavity per
   # element over the middle 80 % of it, centred H/4 above the centreline, H/4 high; one shared pressure.

@@ -1,24 +1,80 @@
-"""Compiled (numba) loops for Q_k, Q_v and M q'' over many configurations at once.
+"""Compiled (numba) element kernels: Q_k + Q_v, M q'' and the element tangents, over many configurations.
 
-The same integrals as ``forces.element_elastic_forces`` / ``element_damping_forces`` (which stay the
-reference, and serve complex steps, tangents, deeper batches and quadrature rules this kernel does
-not take), written as loops over samples, elements and quadrature points: F (and Fdot) once per
-point of the 5 x 3 rule, the D0 (or plain D) stress at every point, the Poisson part D - D0 only at
-the middle points x2 = 0 (which are its 5 x 1 rule), the viscous stress at every point, and one
-scatter (benchmarks/bench_forces.py). Element dofs are the contiguous block 6e..6e+11, so no gather
-is needed. Threads over samples for large batches.
+The same integrals as ``forces.element_elastic_forces`` / ``element_damping_forces`` /
+``element_elastic_tangent`` / ``element_damping_matrix`` / ``element_damping_stiffness`` (which stay
+the reference: einsum kernels and a complex step, used by the tests and for complex inputs), written
+as loops over samples, elements and quadrature points: F (and F') once per point of the 5 x 3 rule,
+the D0 (or plain D) stress at every point, the Poisson part D - D0 only at the middle points x2 = 0
+(which are its 5 x 1 rule), the viscous stress at every point. Element dofs are the contiguous block
+6e..6e+11, so no gather is needed. Threads over samples for large batches.
+
+What a kernel needs about the body is one frozen ``FusedLayout`` (a NamedTuple, which numba takes as
+one argument). Time integration, the Newton matrices and their factorization live in
+``pipeline.integrate``; this module is the element alone.
 """
 
 from __future__ import annotations
 
 import types
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 from numpy.typing import NDArray
 
-#: Below this many configurations the serial kernels are used (thread start-up costs more).
-PARALLEL_MIN_SAMPLES = 64
+def _load_numba_registries() -> None:
+    """numba imports its numpy and linear-algebra typing registries (and scipy.linalg) on the first
+    call of any compiled function, 0.2-0.3 s; doing it here, at import, keeps that one-off cost out of
+    the first stage that calls a kernel (whose stage_seconds would otherwise be 10x its own cost)."""
+    from numba.core.registry import cpu_target
+
+    cpu_target.target_context.refresh()
+
+
+_load_numba_registries()
+
+#: Below this many configurations the serial kernels are used. With the second core busy (another
+#: process), waking the worker thread cost ~8 ms per call: at 1001 samples the threaded kernel took
+#: 8 ms against 3.2 ms serial, at 10001 samples 16 ms against 32 ms.
+PARALLEL_MIN_SAMPLES = 4096
+
+
+class FusedLayout(NamedTuple):
+    """Everything the one-pass kernels need about one body (built by ``forces.fused_layout``).
+
+    grad: (e, n_q, 6, 2) reference gradients g_k of the full rule (x1-major: point i1 * n_x2 + i2);
+    dV: (e, n_q) reference volume weights; D_all: (3, 3) Voigt matrix at every point (D0 of the
+    Poisson split, or the plain D); D_mid: (3, 3) the Poisson remainder D - D0 at the middle points
+    x2 = 0 (zeros without the split); dV_mid: (e, n_x1) its weights; n_x2: points through the height;
+    mu, lam: the viscosities of sigma_v = 2 mu d + lambda_v tr(d) I (Pa s).
+    """
+
+    grad: NDArray
+    dV: NDArray
+    D_all: NDArray
+    D_mid: NDArray
+    dV_mid: NDArray
+    n_x2: int
+    mu: float
+    lam: float
+
+
+def kernel_array(a, dtype=float) -> NDArray:
+    """a as a C-contiguous, writable array of dtype (copied only if needed): numba types read-only
+    and strided arrays apart, and every distinct signature of a kernel is compiled and cached on its
+    own (a read-only reference vector made the inverse's helpers compile again, 0.1-0.2 s each)."""
+    return np.require(a, dtype=dtype, requirements=["C", "W"])
+
+
+def make_layout(grad, dV, D_all, D_mid, dV_mid, n_x2: int, mu: float, lam: float) -> FusedLayout:
+    """A FusedLayout with contiguous float arrays; D_mid None means no Poisson split (zeros)."""
+    n_x1 = dV.shape[1] // n_x2
+    if D_mid is None:
+        D_mid, dV_mid = np.zeros((3, 3)), np.zeros((dV.shape[0], n_x1))
+    arrays = [np.ascontiguousarray(a, dtype=float) for a in (grad, dV, D_all, D_mid, dV_mid)]
+    for a in arrays:
+        a.setflags(write=False)
+    return FusedLayout(*arrays, int(n_x2), float(mu), float(lam))
 
 
 def _variant(fn, suffix: str):
@@ -32,7 +88,7 @@ def _variant(fn, suffix: str):
     return copy
 
 
-# --- fused Q_k + Q_v: one deformation gradient per quadrature point -------------------------------
+# --- pointwise kinematics and stresses -------------------------------------------------------------
 @njit(inline="always")
 def _gradient(q, t, b, grad, e, p):
     """F = sum_k e_k g_k^T at one point (4 scalars)."""
@@ -101,289 +157,310 @@ def _stress(D, E11, E22, G12):
             D[2, 0] * E11 + D[2, 1] * E22 + D[2, 2] * G12)
 
 
-def _internal_kernel_py(q, qd, grad, dV, D_all, D_mid, dV_mid, n_x2, mu, lam, elastic, viscous, out):
-    """Q_k (if elastic) + Q_v (if viscous) on the full rule: q, qd, out (n_t, n_dof); grad (e, n_q, 6, 2).
+# --- Q_k + Q_v ------------------------------------------------------------------------------------
+@njit(inline="always", fastmath={"contract"})
+def _internal_row(q, qd, t, layout, elastic, viscous, out):
+    """out[t] += Q_k (if elastic) + Q_v (if viscous) of configuration t on the full rule: q, qd, out (n_t, n_dof).
 
-    D_all acts at every point with dV (e, n_q); D_mid (the Poisson part of the split) only at the
-    middle point x2 = 0 of every x1 column (index i1 * n_x2 + n_x2 // 2) with weight dV_mid
-    (e, n_q // n_x2); zeros: no split. The stresses are summed before the one scatter.
+    layout.D_all acts at every point with dV; layout.D_mid (the Poisson part of the split) only at
+    the middle point x2 = 0 of every x1 column (index i1 * n_x2 + n_x2 // 2) with weight dV_mid.
+    The stresses are summed before the one scatter. (Accumulating each element's force locally, or
+    looping over samples innermost on a transposed layout, measured no faster: LLVM keeps this
+    scalar code near two flops per cycle and does not vectorize it.)
     """
-    n_t = q.shape[0]
+    grad, dV, D_all, D_mid, dV_mid = layout.grad, layout.dV, layout.D_all, layout.D_mid, layout.dV_mid
+    n_x2 = layout.n_x2
     n_el, n_q = dV.shape
     n_x1 = n_q // n_x2
     mid = n_x2 // 2
-    two_mu = 2.0 * mu
-    for t in prange(n_t):
-        for e in range(n_el):
-            b = 6 * e
-            for i1 in range(n_x1):
-                for i2 in range(n_x2):
-                    p = i1 * n_x2 + i2
-                    F11, F12, F21, F22 = _gradient(q, t, b, grad, e, p)
-                    S11 = S22 = S12 = E11 = E22 = G12 = 0.0
-                    if elastic:
-                        E11, E22, G12 = _green_voigt(F11, F12, F21, F22)
-                        S11, S22, S12 = _stress(D_all, E11, E22, G12)
-                    if viscous:
-                        L11, L12, L21, L22 = _gradient(qd, t, b, grad, e, p)
-                        V11, V22, V12 = _viscous(F11, F12, F21, F22, L11, L12, L21, L22, two_mu, lam)
-                        S11, S22, S12 = S11 + V11, S22 + V22, S12 + V12
-                    w = dV[e, p]
-                    S11, S22, S12 = w * S11, w * S22, w * S12
-                    if elastic and i2 == mid:
-                        wm = dV_mid[e, i1]
-                        P11, P22, P12 = _stress(D_mid, E11, E22, G12)
-                        S11, S22, S12 = S11 + wm * P11, S22 + wm * P22, S12 + wm * P12
-                    _scatter(out, t, b, grad, e, p, F11, F12, F21, F22, S11, S22, S12)
+    two_mu, lam = 2.0 * layout.mu, layout.lam
+    for e in range(n_el):
+        b = 6 * e
+        for i1 in range(n_x1):
+            for i2 in range(n_x2):
+                p = i1 * n_x2 + i2
+                F11, F12, F21, F22 = _gradient(q, t, b, grad, e, p)
+                S11 = S22 = S12 = E11 = E22 = G12 = 0.0
+                if elastic:
+                    E11, E22, G12 = _green_voigt(F11, F12, F21, F22)
+                    S11, S22, S12 = _stress(D_all, E11, E22, G12)
+                if viscous:
+                    L11, L12, L21, L22 = _gradient(qd, t, b, grad, e, p)
+                    V11, V22, V12 = _viscous(F11, F12, F21, F22, L11, L12, L21, L22, two_mu, lam)
+                    S11, S22, S12 = S11 + V11, S22 + V22, S12 + V12
+                w = dV[e, p]
+                S11, S22, S12 = w * S11, w * S22, w * S12
+                if elastic and i2 == mid:
+                    wm = dV_mid[e, i1]
+                    P11, P22, P12 = _stress(D_mid, E11, E22, G12)
+                    S11, S22, S12 = S11 + wm * P11, S22 + wm * P22, S12 + wm * P12
+                _scatter(out, t, b, grad, e, p, F11, F12, F21, F22, S11, S22, S12)
+
+
+
+
+def _internal_kernel_py(q, qd, layout, elastic, viscous, out):
+    """out += Q_k (if elastic) + Q_v (if viscous) on the full rule: q, qd, out (n_t, n_dof), row by row."""
+    for t in prange(q.shape[0]):
+        _internal_row(q, qd, t, layout, elastic, viscous, out)
+
+
+@njit(inline="always")
+def _inertia_row(a, t, M_el, scale, out):
+    """out[t] += scale * M a[t] from the element mass matrices (e, 12, 12); dofs 6e..6e+11."""
+    for e in range(M_el.shape[0]):
+        b = 6 * e
+        for i in range(12):
+            s = 0.0
+            for j in range(12):
+                s += M_el[e, i, j] * a[t, b + j]
+            out[t, b + i] += scale * s
+
+
+def _equation_rows_py(q, qd, qdd, layout, M_el, gravity, viscous, out):
+    """out[t] = Q_k + Q_v + Q_g - M q''[t] (the first block row of Eq. 7) in one pass per sample."""
+    for t in prange(q.shape[0]):
+        for j in range(q.shape[1]):
+            out[t, j] = gravity[j]
+        _internal_row(q, qd, t, layout, True, viscous, out)
+        _inertia_row(qdd, t, M_el, -1.0, out)
 
 
 # fastmath "contract" only (fused multiply-adds, 1.2x): on states with det F > 0.4 the results stay
 # within 1e-15 relative of the einsum reference; full fastmath (reassociation) loses digits in the
 # Green strain (F^T F - I) / 2 and is not used.
-_internal_serial = njit(cache=True, fastmath={"contract"})(_internal_kernel_py)
+internal_forces_into = njit(cache=True, fastmath={"contract"})(_internal_kernel_py)
 _internal_parallel = njit(cache=True, fastmath={"contract"}, parallel=True)(_variant(_internal_kernel_py, "_parallel"))
+_equation_rows_serial = njit(cache=True, fastmath={"contract"})(_equation_rows_py)
+_equation_rows_parallel = njit(cache=True, fastmath={"contract"}, parallel=True)(_variant(_equation_rows_py, "_parallel"))
 
 
-def internal_forces_batch(
-    q: NDArray, qdot: NDArray | None, grad: NDArray, dV: NDArray, D_all: NDArray | None,
-    D_mid: NDArray | None, dV_mid: NDArray | None, n_x2: int, mu: float, lam: float,
-) -> NDArray:
-    """Q_k + Q_v (n_t, n_dof) on the full rule in one pass (no Q_k if D_all is None, no Q_v if qdot is None).
+def equation_rows(q: NDArray, qdot: NDArray | None, qddot: NDArray, layout: FusedLayout, element_mass: NDArray,
+                  gravity: NDArray) -> NDArray:
+    """Q_k + Q_v + Q_g - M q'' at every configuration (n_t, n_dof) in one pass (no Q_v if qdot is None)."""
+    q = kernel_array(q)
+    viscous = qdot is not None and (layout.mu != 0.0 or layout.lam != 0.0)
+    qd = q if not viscous else kernel_array(qdot)
+    out = np.empty(q.shape)
+    kernel = _equation_rows_parallel if q.shape[0] >= PARALLEL_MIN_SAMPLES else _equation_rows_serial
+    kernel(q, qd, kernel_array(qddot), layout, kernel_array(element_mass),
+           kernel_array(gravity), viscous, out)
+    return out
 
-    D_mid, dV_mid (e, n_x1): the Poisson part of the split at the middle points x2 = 0 (None: no split).
-    """
-    q = np.ascontiguousarray(q, dtype=float)
+
+def internal_forces_batch(q: NDArray, qdot: NDArray | None, layout: FusedLayout, elastic: bool = True) -> NDArray:
+    """Q_k (if elastic) + Q_v (if qdot is given and the body is viscous), (n_t, n_dof), in one pass."""
+    q = kernel_array(q)
     out = np.zeros(q.shape)
-    elastic, viscous = D_all is not None, qdot is not None and (mu != 0.0 or lam != 0.0)
+    viscous = qdot is not None and (layout.mu != 0.0 or layout.lam != 0.0)
     if not (elastic or viscous):
         return out
-    n_x1 = dV.shape[1] // n_x2
-    D_all = np.zeros((3, 3)) if D_all is None else np.ascontiguousarray(D_all, dtype=float)
-    if D_mid is None:
-        D_mid, dV_mid = np.zeros((3, 3)), np.zeros((dV.shape[0], n_x1))
-    qdot = q if not viscous else np.ascontiguousarray(qdot, dtype=float)  # unread when not viscous
-    kernel = _internal_parallel if q.shape[0] >= PARALLEL_MIN_SAMPLES else _internal_serial
-    kernel(q, qdot, grad, dV, D_all, np.ascontiguousarray(D_mid, dtype=float), np.ascontiguousarray(dV_mid, dtype=float),
-           int(n_x2), float(mu), float(lam), elastic, viscous, out)
+    qdot = q if not viscous else kernel_array(qdot)  # unread when not viscous
+    kernel = _internal_parallel if q.shape[0] >= PARALLEL_MIN_SAMPLES else internal_forces_into
+    kernel(q, qdot, layout, elastic, viscous, out)
     return out
+
+
+# --- element tangents: K_t = -dQ/dq and C_t = -dQ/dq' ---------------------------------------------
+@njit(inline="always")
+def _sym_mult(A11, A22, A12, B11, B22, B12):
+    """A B for symmetric 2x2 A, B: (P11, P12, P21, P22) (not symmetric in general)."""
+    return A11 * B11 + A12 * B12, A11 * B12 + A12 * B22, A12 * B11 + A22 * B12, A12 * B12 + A22 * B22
+
+
+@njit(inline="always")
+def _sandwich(C11, C22, C12, X11, X22, X12):
+    """C X C for symmetric 2x2 C and X: symmetric (11, 22, 12)."""
+    P11, P12, P21, P22 = _sym_mult(C11, C22, C12, X11, X22, X12)  # C X
+    return (P11 * C11 + P12 * C12, P21 * C12 + P22 * C22, P11 * C12 + P12 * C22)
+
+
+def _tangent_kernel_py(q, qd, t, layout, elastic, viscous, c_q, c_qd, blocks):
+    """blocks[e] += c_q (K_k + K_v) + c_qd C_d at the configuration q[t], qd[t] (blocks (e, 12, 12)).
+
+    Per point, with b_a = [E11, E22, 2 E12] variation of element dof a = 2 k + i (dF_a = e_i g_k^T):
+    K_k = sum b_a^T D b_b + (g_k^T S g_m) delta_ij (material and geometric parts; D and S weighted by
+    dV, the Poisson remainder at the middle points by dV_mid); C_d = sum b_a^T D_v b_b with the
+    viscous tangent D_v = J [mu (Ci Ci + Ci Ci) + lambda_v Ci Ci]; K_v = sum dS_v[b] : dE_a +
+    (g_k^T S_v g_m) delta_ij, where dS_v[b] follows from dJ = J tr(F^-1 dF_b), dC^-1 = -C^-1 2 dE_b
+    C^-1 and dEdot_b = sym(dF_b^T F') (the closed form of the complex-step reference
+    forces.element_damping_stiffness).
+    """
+    grad, dV, D_all, D_mid, dV_mid = layout.grad, layout.dV, layout.D_all, layout.D_mid, layout.dV_mid
+    n_x2 = layout.n_x2
+    n_el, n_q = dV.shape
+    n_x1 = n_q // n_x2
+    mid = n_x2 // 2
+    mu, lam = layout.mu, layout.lam
+    bv = np.empty((12, 3))  # b_a
+    ds = np.empty((12, 3))  # dS_v[b] (11, 22, 12)
+    D = np.empty((3, 3))
+    for e in range(n_el):
+        base = 6 * e
+        for i1 in range(n_x1):
+            for i2 in range(n_x2):
+                p = i1 * n_x2 + i2
+                F11, F12, F21, F22 = _gradient(q, t, base, grad, e, p)
+                for k in range(6):
+                    g0, g1 = grad[e, p, k, 0], grad[e, p, k, 1]
+                    bv[2 * k, 0], bv[2 * k, 1], bv[2 * k, 2] = F11 * g0, F12 * g1, F11 * g1 + F12 * g0
+                    bv[2 * k + 1, 0], bv[2 * k + 1, 1], bv[2 * k + 1, 2] = F21 * g0, F22 * g1, F21 * g1 + F22 * g0
+                w = dV[e, p]
+                S11 = S22 = S12 = 0.0  # weighted stress of the geometric part, times c_q
+                for r in range(3):
+                    for c in range(3):
+                        D[r, c] = 0.0
+                if elastic:
+                    E11, E22, G12 = _green_voigt(F11, F12, F21, F22)
+                    s11, s22, s12 = _stress(D_all, E11, E22, G12)
+                    S11, S22, S12 = w * s11, w * s22, w * s12
+                    for r in range(3):
+                        for c in range(3):
+                            D[r, c] = c_q * w * D_all[r, c]
+                    if i2 == mid:
+                        wm = dV_mid[e, i1]
+                        s11, s22, s12 = _stress(D_mid, E11, E22, G12)
+                        S11, S22, S12 = S11 + wm * s11, S22 + wm * s22, S12 + wm * s12
+                        for r in range(3):
+                            for c in range(3):
+                                D[r, c] += c_q * wm * D_mid[r, c]
+                has_ds = False
+                if viscous:
+                    L11, L12, L21, L22 = _gradient(qd, t, base, grad, e, p)
+                    C11 = F11 * F11 + F21 * F21
+                    C22 = F12 * F12 + F22 * F22
+                    C12 = F11 * F12 + F21 * F22
+                    rc = 1.0 / (C11 * C22 - C12 * C12)
+                    I11, I22, I12 = C22 * rc, C11 * rc, -C12 * rc
+                    J = F11 * F22 - F12 * F21
+                    # Edot = sym(F^T F')
+                    A11 = F11 * L11 + F21 * L21
+                    A22 = F12 * L12 + F22 * L22
+                    A12 = 0.5 * (F11 * L12 + F21 * L22 + F12 * L11 + F22 * L21)
+                    P11, P22, P12 = _sandwich(I11, I22, I12, A11, A22, A12)  # C^-1 Edot C^-1
+                    trE = I11 * A11 + I22 * A22 + 2.0 * I12 * A12  # tr(C^-1 Edot)
+                    V11 = J * (2.0 * mu * P11 + lam * trE * I11)
+                    V22 = J * (2.0 * mu * P22 + lam * trE * I22)
+                    V12 = J * (2.0 * mu * P12 + lam * trE * I12)
+                    S11, S22, S12 = S11 + w * V11, S22 + w * V22, S12 + w * V12
+                    # viscous tangent (Voigt, engineering shear in the strain rate): c_qd * w * D_v
+                    cw = c_qd * w * J
+                    Ci = ((I11, I12), (I12, I22))
+                    idx = ((0, 0), (1, 1), (0, 1))
+                    for r in range(3):
+                        a_, b_ = idx[r]
+                        for c in range(3):
+                            k_, l_ = idx[c]
+                            d4 = mu * (Ci[a_][k_] * Ci[b_][l_] + Ci[a_][l_] * Ci[b_][k_]) + lam * Ci[a_][b_] * Ci[k_][l_]
+                            D[r, c] += cw * d4
+                    # dS_v[b] for every element dof b (weighted by c_q w)
+                    if c_q != 0.0:
+                        has_ds = True
+                        Finv = ((F22 / J, -F12 / J), (-F21 / J, F11 / J))
+                        for m in range(6):
+                            g0, g1 = grad[e, p, m, 0], grad[e, p, m, 1]
+                            for i in range(2):
+                                bb = 2 * m + i
+                                dE11, dE22, dE12 = bv[bb, 0], bv[bb, 1], 0.5 * bv[bb, 2]
+                                # dC^-1 = -C^-1 (2 dE) C^-1
+                                X11, X22, X12 = _sandwich(I11, I22, I12, dE11, dE22, dE12)
+                                X11, X22, X12 = -2.0 * X11, -2.0 * X22, -2.0 * X12
+                                # dEdot = sym(dF^T F'), dF = e_i g_m^T
+                                Li0 = L11 if i == 0 else L21
+                                Li1 = L12 if i == 0 else L22
+                                Y11, Y22, Y12 = g0 * Li0, g1 * Li1, 0.5 * (g0 * Li1 + g1 * Li0)
+                                dJ_J = Finv[0][i] * g0 + Finv[1][i] * g1
+                                # d(C^-1 Edot C^-1) = X Edot Ci + Ci Edot X + Ci dEdot Ci
+                                U11, U12, U21, U22 = _sym_mult(X11, X22, X12, A11, A22, A12)  # X Edot
+                                W11 = U11 * I11 + U12 * I12  # (X Edot Ci)
+                                W12 = U11 * I12 + U12 * I22
+                                W21 = U21 * I11 + U22 * I12
+                                W22 = U21 * I12 + U22 * I22
+                                Z11, Z22, Z12 = _sandwich(I11, I22, I12, Y11, Y22, Y12)
+                                dP11 = 2.0 * W11 + Z11
+                                dP22 = 2.0 * W22 + Z22
+                                dP12 = W12 + W21 + Z12
+                                dtr = (X11 * A11 + X22 * A22 + 2.0 * X12 * A12) + (I11 * Y11 + I22 * Y22 + 2.0 * I12 * Y12)
+                                f = c_q * w
+                                ds[bb, 0] = f * (dJ_J * V11 + J * (2.0 * mu * dP11 + lam * (dtr * I11 + trE * X11)))
+                                ds[bb, 1] = f * (dJ_J * V22 + J * (2.0 * mu * dP22 + lam * (dtr * I22 + trE * X22)))
+                                ds[bb, 2] = f * (dJ_J * V12 + J * (2.0 * mu * dP12 + lam * (dtr * I12 + trE * X12)))
+                if not (elastic or viscous):
+                    continue
+                # material parts: b_a^T D b_b (+ dS_v[b] : dE_a)
+                for a in range(12):
+                    x0 = bv[a, 0] * D[0, 0] + bv[a, 1] * D[1, 0] + bv[a, 2] * D[2, 0]
+                    x1 = bv[a, 0] * D[0, 1] + bv[a, 1] * D[1, 1] + bv[a, 2] * D[2, 1]
+                    x2 = bv[a, 0] * D[0, 2] + bv[a, 1] * D[1, 2] + bv[a, 2] * D[2, 2]
+                    for bb in range(12):
+                        v = x0 * bv[bb, 0] + x1 * bv[bb, 1] + x2 * bv[bb, 2]
+                        if has_ds:  # dS : dE_a, engineering shear: S12 pairs with 2 E12 = b_a[2]
+                            v += ds[bb, 0] * bv[a, 0] + ds[bb, 1] * bv[a, 1] + ds[bb, 2] * bv[a, 2]
+                        blocks[e, a, bb] += v
+                # geometric part: c_q (g_k^T S g_m) on both spatial components
+                if c_q != 0.0:
+                    for k in range(6):
+                        gk0, gk1 = grad[e, p, k, 0], grad[e, p, k, 1]
+                        sk0 = S11 * gk0 + S12 * gk1
+                        sk1 = S12 * gk0 + S22 * gk1
+                        for m in range(6):
+                            v = c_q * (sk0 * grad[e, p, m, 0] + sk1 * grad[e, p, m, 1])
+                            blocks[e, 2 * k, 2 * m] += v
+                            blocks[e, 2 * k + 1, 2 * m + 1] += v
+
+
+element_tangents_into = njit(cache=True, fastmath={"contract"})(_tangent_kernel_py)
+
+
+@njit(cache=True, parallel=True)
+def _tangents_batch(q, qd, layout, elastic, viscous, c_q, c_qd, blocks):
+    """blocks[t] (n_t, e, 12, 12) += the element tangents of every configuration, threaded over t."""
+    for t in prange(q.shape[0]):
+        element_tangents_into(q, qd, t, layout, elastic, viscous, c_q, c_qd, blocks[t])
+
+
+def element_tangents(q: NDArray, qdot: NDArray | None, layout: FusedLayout, c_q: float = 1.0, c_qd: float = 0.0,
+                     elastic: bool = True) -> NDArray:
+    """c_q (K_k + K_v) + c_qd C_d of every element at one configuration: (n_dof,) -> (n_el, 12, 12).
+
+    K_k = -dQ_k/dq, K_v = -dQ_v/dq (analytic), C_d = -dQ_v/dq'. No viscous terms when qdot is None.
+    """
+    q2 = kernel_array(np.reshape(q, (1, -1)))
+    viscous = qdot is not None and (layout.mu != 0.0 or layout.lam != 0.0)
+    qd2 = q2 if not viscous else kernel_array(np.reshape(qdot, (1, -1)))
+    blocks = np.zeros((layout.dV.shape[0], 12, 12))
+    element_tangents_into(q2, qd2, 0, layout, elastic, viscous, float(c_q), float(c_qd), blocks)
+    return blocks
+
+
+def element_tangents_batch(q: NDArray, qdot: NDArray | None, layout: FusedLayout, c_q: float = 1.0,
+                           c_qd: float = 0.0) -> NDArray:
+    """element_tangents for many configurations: q (n_t, n_dof) -> (n_t, n_el, 12, 12)."""
+    q = kernel_array(q)
+    viscous = qdot is not None and (layout.mu != 0.0 or layout.lam != 0.0)
+    qd = q if not viscous else kernel_array(qdot)
+    blocks = np.zeros((q.shape[0], layout.dV.shape[0], 12, 12))
+    _tangents_batch(q, qd, layout, True, viscous, float(c_q), float(c_qd), blocks)
+    return blocks
 
 
 # --- inertia M q'' element by element -------------------------------------------------------------
 def _inertia_kernel_py(a, M_el, out):  # a, out: (n_t, n_dof); M_el (e, 12, 12); dofs 6e..6e+11
-    n_t = a.shape[0]
-    n_el = M_el.shape[0]
-    for t in prange(n_t):
-        for e in range(n_el):
-            b = 6 * e
-            for i in range(12):
-                s = 0.0
-                for j in range(12):
-                    s += M_el[e, i, j] * a[t, b + j]
-                out[t, b + i] += s
+    for t in prange(a.shape[0]):
+        _inertia_row(a, t, M_el, 1.0, out)
 
 
-_inertia_serial = njit(cache=True)(_inertia_kernel_py)
+inertia_into = njit(cache=True)(_inertia_kernel_py)
 _inertia_parallel = njit(cache=True, parallel=True)(_variant(_inertia_kernel_py, "_parallel"))
 
 
 def inertia_forces_batch(qddot: NDArray, element_mass_matrices: NDArray) -> NDArray:
     """M q'' (n_t, n_dof) from the element mass matrices (e, 12, 12), cost linear in n_el."""
-    a = np.ascontiguousarray(qddot, dtype=float)
+    a = kernel_array(qddot)
     out = np.zeros(a.shape)
-    kernel = _inertia_parallel if a.shape[0] >= PARALLEL_MIN_SAMPLES else _inertia_serial
-    kernel(a, np.ascontiguousarray(element_mass_matrices, dtype=float), out)
+    kernel = _inertia_parallel if a.shape[0] >= PARALLEL_MIN_SAMPLES else inertia_into
+    kernel(a, kernel_array(element_mass_matrices), out)
     return out
-
-
-# --- partially constrained inverse: the reduced generalized-alpha step loop -----------------------
-def internal_kernel_operands(dV: NDArray, D_all: NDArray, D_mid: NDArray | None, dV_mid: NDArray | None, n_x2: int):
-    """(D_all, D_mid, dV_mid) as the kernel takes them (zeros for no Poisson split), as internal_forces_batch."""
-    n_x1 = dV.shape[1] // n_x2
-    if D_mid is None:
-        D_mid, dV_mid = np.zeros((3, 3)), np.zeros((dV.shape[0], n_x1))
-    return (np.ascontiguousarray(D_all, dtype=float), np.ascontiguousarray(D_mid, dtype=float),
-            np.ascontiguousarray(dV_mid, dtype=float))
-
-
-@njit(cache=True)
-def lu_solve_into(lu, piv, b, out):
-    """out = A^-1 b from the LAPACK getrf factors of A (scipy.linalg.lu_factor: piv 0-based)."""
-    n = b.shape[0]
-    for i in range(n):
-        out[i] = b[i]
-    for i in range(n):
-        p = piv[i]
-        if p != i:
-            out[i], out[p] = out[p], out[i]
-    for i in range(n):  # L y = P b, unit lower triangle
-        s = out[i]
-        for j in range(i):
-            s -= lu[i, j] * out[j]
-        out[i] = s
-    for i in range(n - 1, -1, -1):  # U x = y
-        s = out[i]
-        for j in range(i + 1, n):
-            s -= lu[i, j] * out[j]
-        out[i] = s / lu[i, i]
-
-
-@njit(inline="always")
-def _newton_correction(lu, piv, r, da, dq_da):
-    """da = -A^-1 r from the stored LU factors; returns the position-level size |da| dq/dq''."""
-    lu_solve_into(lu, piv, r, da)
-    s = 0.0
-    for j in range(da.shape[0]):
-        da[j] = -da[j]
-        s += da[j] * da[j]
-    return np.sqrt(s) * dq_da
-
-
-#: reduced_alpha_steps results
-STEPS_DONE, STEPS_NEED_MATRIX, STEPS_NOT_CONVERGED = 0, 1, 2
-
-
-@njit(cache=True, fastmath={"contract"})
-def reduced_alpha_steps(
-    istate, fstate, k_stop, x, v, a, acc, acc_new, r, da, q2, qd2, Q2, free, cons, f_all, fd_all,
-    Mc_fdd, M_ii, g_free, lu, piv, grad, dV, D_all, D_mid, dV_mid, n_x2, mu, lam, viscous,
-    alpha_m, alpha_f, beta, gamma, dt, dq_da, tol_abs, max_iterations, X, V, ACC,
-):
-    """Modified-Newton generalized-alpha steps k = istate[0] .. k_stop of M_ii q_i'' = Q_i - M_ic f''.
-
-    The same iteration as the Python loop it replaces (dynamics.integrate_reduced): predictor of
-    (x, v) from the trial acceleration acc_new, residual r = M_ii acc_new + M_ic f''_k - Q_i - Q_g,i,
-    correction da = -A^-1 r with the stored LU factors of the Newton matrix A. Returns
-    STEPS_NEED_MATRIX when A must be built (no factors yet, or slow contraction: step > 0.5 * previous
-    from the third iteration on, once per time step) at the state left in q2, qd2 (1, n_dof); the
-    caller factorizes and calls again, which resumes at the same iteration. State between calls:
-    istate = [k, iteration, total iterations, fresh (A built in this step), resume (0: no, 1: first
-    A, 2: refresh)], fstate = [previous step norm]; x, v, a, acc, acc_new, r in place. Converged
-    steps go to X, V, ACC[k] (n_steps + 1, n_free). STEPS_NOT_CONVERGED leaves istate[0] at the step.
-    """
-    n = x.shape[0]
-    n_c = cons.shape[0]
-    am, af = alpha_m, alpha_f
-    k = istate[0]
-    while k <= k_stop:
-        resume = istate[4]
-        if resume == 0:  # a new step: start from the last acceleration
-            for j in range(n):
-                acc_new[j] = acc[j]
-            istate[1] = 0
-            istate[3] = 0
-            fstate[0] = np.inf
-        converged = False
-        while istate[1] < max_iterations:
-            if resume != 0:  # the caller has just factorized A at this iterate
-                step = _newton_correction(lu, piv, r, da, dq_da)
-                if resume == 1:
-                    istate[2] += 1
-                istate[3] = 1
-                istate[4] = 0
-                resume = 0
-            else:
-                for j in range(n):  # GeneralizedAlpha.step, trial state
-                    an = ((1.0 - af) * acc_new[j] + af * acc[j] - am * a[j]) / (1.0 - am)
-                    q2[0, free[j]] = x[j] + dt * v[j] + dt * dt * ((0.5 - beta) * a[j] + beta * an)
-                    qd2[0, free[j]] = v[j] + dt * ((1.0 - gamma) * a[j] + gamma * an)
-                for i in range(n_c):
-                    q2[0, cons[i]] = f_all[k, i]
-                    qd2[0, cons[i]] = fd_all[k, i]
-                Q2[0, :] = 0.0
-                _internal_serial(q2, qd2, grad, dV, D_all, D_mid, dV_mid, n_x2, mu, lam, True, viscous, Q2)
-                for j in range(n):
-                    s = 0.0
-                    for l in range(n):
-                        s += M_ii[j, l] * acc_new[l]
-                    r[j] = (s + Mc_fdd[k, j]) - (Q2[0, free[j]] + g_free[j])
-                if lu.shape[0] != n:  # no factors yet
-                    istate[0] = k
-                    istate[4] = 1
-                    return STEPS_NEED_MATRIX
-                step = _newton_correction(lu, piv, r, da, dq_da)
-                istate[2] += 1
-                if istate[3] == 0 and istate[1] >= 2 and step > 0.5 * fstate[0]:  # slow contraction
-                    istate[0] = k
-                    istate[4] = 2
-                    return STEPS_NEED_MATRIX
-            for j in range(n):
-                acc_new[j] += da[j]
-            fstate[0] = step
-            if step <= tol_abs:
-                converged = True
-                break
-            istate[1] += 1
-        if not converged:
-            istate[0] = k
-            return STEPS_NOT_CONVERGED
-        for j in range(n):  # GeneralizedAlpha.step with the converged acceleration
-            an = ((1.0 - af) * acc_new[j] + af * acc[j] - am * a[j]) / (1.0 - am)
-            x[j] = x[j] + dt * v[j] + dt * dt * ((0.5 - beta) * a[j] + beta * an)
-            v[j] = v[j] + dt * ((1.0 - gamma) * a[j] + gamma * an)
-            a[j] = an
-            acc[j] = acc_new[j]
-            X[k, j], V[k, j], ACC[k, j] = x[j], v[j], acc[j]
-        k += 1
-    istate[0] = k
-    return STEPS_DONE
-
-
-# --- quintic Hermite resampling -------------------------------------------------------------------
-@njit(cache=True, fastmath={"contract"})
-def hermite5_into(t, X, V, A, times, k, on_grid, cols, q, qd, qdd):
-    """q, qd, qdd[i, cols] from the quintic Hermite of (X, V, A) (n_steps + 1, m) on [t[k_i], t[k_i + 1]]
-    at times[i] (values of the grid row k_i where on_grid[i]); the same basis as dynamics._hermite5."""
-    m = cols.shape[0]
-    for i in range(times.shape[0]):
-        kk = k[i]
-        if on_grid[i]:
-            for j in range(m):
-                c = cols[j]
-                q[i, c], qd[i, c], qdd[i, c] = X[kk, j], V[kk, j], A[kk, j]
-            continue
-        h = t[kk + 1] - t[kk]
-        s = (times[i] - t[kk]) / h
-        s2 = s * s
-        s3, s4, s5 = s ** 3, s ** 4, s ** 5
-        H0 = 1 - 10 * s3 + 15 * s4 - 6 * s5
-        H1 = (s - 6 * s3 + 8 * s4 - 3 * s5) * h
-        H2 = 0.5 * (s2 - 3 * s3 + 3 * s4 - s5) * h * h
-        H5 = 10 * s3 - 15 * s4 + 6 * s5
-        H4 = (-4 * s3 + 7 * s4 - 3 * s5) * h
-        H3 = 0.5 * (s3 - 2 * s4 + s5) * h * h
-        dH0 = (-30 * s2 + 60 * s3 - 30 * s4) / h
-        dH1 = 1 - 18 * s2 + 32 * s3 - 15 * s4
-        dH2 = 0.5 * (2 * s - 9 * s2 + 12 * s3 - 5 * s4) * h
-        dH5 = -dH0
-        dH4 = -12 * s2 + 28 * s3 - 15 * s4
-        dH3 = 0.5 * (3 * s2 - 8 * s3 + 5 * s4) * h
-        ddH0 = (-60 * s + 180 * s2 - 120 * s3) / (h * h)
-        ddH1 = (-36 * s + 96 * s2 - 60 * s3) / h
-        ddH2 = 0.5 * (2 - 18 * s + 36 * s2 - 20 * s3)
-        ddH5 = -ddH0
-        ddH4 = (-24 * s + 84 * s2 - 60 * s3) / h
-        ddH3 = 0.5 * (6 * s - 24 * s2 + 20 * s3)
-        for j in range(m):
-            c = cols[j]
-            y0, v0, a0, y1, v1, a1 = X[kk, j], V[kk, j], A[kk, j], X[kk + 1, j], V[kk + 1, j], A[kk + 1, j]
-            q[i, c] = H0 * y0 + H1 * v0 + H2 * a0 + H5 * y1 + H4 * v1 + H3 * a1
-            qd[i, c] = dH0 * y0 + dH1 * v0 + dH2 * a0 + dH5 * y1 + dH4 * v1 + dH3 * a1
-            qdd[i, c] = ddH0 * y0 + ddH1 * v0 + ddH2 * a0 + ddH5 * y1 + ddH4 * v1 + ddH3 * a1
-
-
-@njit(cache=True)
-def prescribed_rows_into(q0, cols, f, fd, fdd, q, qd, qdd):
-    """q[i] = q0, qd[i] = qdd[i] = 0, then the columns cols from f, fd, fdd (n_t, n_c): one pass, no
-    fancy-index scatter (the inverse solve's prescribed state at every output time)."""
-    n_dof = q0.shape[0]
-    for i in range(q.shape[0]):
-        for j in range(n_dof):
-            q[i, j] = q0[j]
-            qd[i, j] = 0.0
-            qdd[i, j] = 0.0
-        for j in range(cols.shape[0]):
-            c = cols[j]
-            q[i, c], qd[i, c], qdd[i, c] = f[i, j], fd[i, j], fdd[i, j]
 
 
 def subtract_inertia_into(target: NDArray, qddot: NDArray, element_mass_matrices: NDArray) -> None:
@@ -391,18 +468,6 @@ def subtract_inertia_into(target: NDArray, qddot: NDArray, element_mass_matrices
     with the negated element matrices accumulating into target, no (n_t, n_dof) temporary."""
     if not (target.flags.c_contiguous and target.dtype == np.float64 and target.shape == qddot.shape):
         raise ValueError("subtract_inertia_into needs a C-contiguous float64 target of qddot's shape")
-    a = np.ascontiguousarray(qddot, dtype=float)
-    kernel = _inertia_parallel if a.shape[0] >= PARALLEL_MIN_SAMPLES else _inertia_serial
-    kernel(a, -np.ascontiguousarray(element_mass_matrices, dtype=float), target)
-
-
-@njit(cache=True)
-def max_abs_column_difference(q, cols, f):
-    """max |q[:, cols] - f| (0 for no columns) without the gathered temporaries."""
-    m = 0.0
-    for i in range(q.shape[0]):
-        for j in range(cols.shape[0]):
-            d = abs(q[i, cols[j]] - f[i, j])
-            if d > m or d != d:  # NaN propagates
-                m = d
-    return m
+    a = kernel_array(qddot)
+    kernel = _inertia_parallel if a.shape[0] >= PARALLEL_MIN_SAMPLES else inertia_into
+    kernel(a, -kernel_array(element_mass_matrices), target)

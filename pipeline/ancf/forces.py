@@ -80,8 +80,9 @@ class BeamModel:
     mass_matrix: NDArray = field(repr=False)
     gravity_force: NDArray = field(repr=False)
     element_mass_matrices: NDArray = field(repr=False)  # (n_el, 12, 12)
-    #: what the one-pass compiled kernel needs (see fused_layout), or None: use the einsum reference kernels
-    fused_layout: tuple | None = field(default=None, repr=False)
+    #: what the one-pass compiled kernels need (compiled.FusedLayout, see fused_layout), or None: the
+    #: quadrature rules do not line up and the einsum reference kernels are used
+    fused_layout: compiled.FusedLayout | None = field(default=None, repr=False)
 
     @property
     def n_dof(self) -> int:
@@ -110,7 +111,7 @@ def build_model(mesh: Mesh, material: Material, gravity_m_s2: ArrayLike = (0.0, 
         mass_matrix=assemble_matrix(mesh, M_el, sparse=False),
         gravity_force=assemble_vector(mesh, g_el),
         element_mass_matrices=M_el,
-        fused_layout=fused_layout(mesh, full, parts),
+        fused_layout=fused_layout(mesh, full, parts, material),
     )
 
 
@@ -193,23 +194,28 @@ def _compiled_path(q: NDArray) -> bool:
     return q.ndim in (1, 2) and q.dtype.kind == "f"
 
 
-def fused_layout(mesh: Mesh, full: Quadrature, parts: tuple):
-    """(D_all, D_mid, dV_mid, n_x2) for the one-pass compiled kernel, or None if the rules do not line up.
+def fused_layout(mesh: Mesh, full: Quadrature, parts: tuple, material: Material | None = None):
+    """The compiled.FusedLayout of the one-pass kernels, or None if the rules do not line up.
 
     The elastic parts must be D on the full rule (plain GCM), or D0 on the full rule plus D - D0 on
     n_x1 x 1 points that are the middle (x2 = 0) points of the full rule's x1-major columns
     (index i1 * n_x2 + n_x2 // 2, build_quadrature): the 3-point rule through the height contains
     x2 = 0, so the Poisson part reuses F there with its own weights dV_mid (e, n_x1).
+    material: the viscosities (none without it).
     """
+    mu = 0.0 if material is None else material.viscosity_pa_s
+    lam = 0.0 if material is None else material.bulk_viscosity_pa_s
     if parts[0][1] is not full:
         return None
     D_all = parts[0][0]
+    n_q = full.x1.size
     if len(parts) == 1:
-        return D_all, None, None, 1
+        n_x2 = int(np.unique(full.x2).size)
+        return compiled.make_layout(full.grad, full.dV, D_all, None, None, n_x2 if n_q % n_x2 == 0 else 1, mu, lam)
     if len(parts) != 2:
         return None
     D_mid, quad = parts[1]
-    n_q, n_x1 = full.x1.size, quad.x1.size
+    n_x1 = quad.x1.size
     if quad.x2.size != n_x1 or n_q % n_x1:
         return None
     n_x2 = n_q // n_x1
@@ -223,7 +229,7 @@ def fused_layout(mesh: Mesh, full: Quadrature, parts: tuple):
         or np.abs(full.x1.reshape(n_x1, n_x2) - quad.x1[:, None]).max() > tol
     ):
         return None
-    return D_all, D_mid, quad.dV, n_x2
+    return compiled.make_layout(full.grad, full.dV, D_all, D_mid, quad.dV, n_x2, mu, lam)
 
 
 def _fused(model: BeamModel, q: NDArray, qdot: NDArray | None, elastic: bool):
@@ -231,14 +237,7 @@ def _fused(model: BeamModel, q: NDArray, qdot: NDArray | None, elastic: bool):
     layout = model.fused_layout
     if layout is None:
         return None
-    D_all, D_mid, dV_mid, n_x2 = layout
-    if not elastic:
-        D_all, D_mid, dV_mid = None, None, None
-    mat = model.material
-    Q = compiled.internal_forces_batch(
-        np.atleast_2d(q), None if qdot is None else np.atleast_2d(qdot), model.full.grad, model.full.dV,
-        D_all, D_mid, dV_mid, n_x2, mat.viscosity_pa_s, mat.bulk_viscosity_pa_s,
-    )
+    Q = compiled.internal_forces_batch(np.atleast_2d(q), None if qdot is None else np.atleast_2d(qdot), layout, elastic)
     return Q.reshape(q.shape)
 
 

@@ -112,6 +112,20 @@ def node_dofs(node: int, quantity: str = "all") -> NDArray:
     return DOFS_PER_NODE * node + np.asarray(offsets)
 
 
+def free_dofs(n_dof: int, *fixed: NDArray) -> NDArray:
+    """Sorted indices of the coordinates in none of the given index sets (supports, constraints)."""
+    mask = np.ones(n_dof, dtype=bool)
+    for taken in fixed:
+        mask[np.asarray(taken, dtype=int)] = False
+    return np.flatnonzero(mask)
+
+
+def node_errors(n_nodes: int, q: NDArray, q_desired: NDArray) -> tuple[NDArray, NDArray]:
+    """Per sample and node: |r - r_d| (m) and max(|r_x - r_x,d|, |r_y - r_y,d|); (n, n_nodes) each."""
+    norms = np.linalg.norm((q - q_desired).reshape(len(q), n_nodes, 3, 2), axis=-1)  # [r, r_x, r_y]
+    return norms[..., 0], norms[..., 1:].max(axis=-1)
+
+
 def clamped_dofs(node: int = 0) -> NDArray:
     """All six coordinates of a node fixed (the paper's rigid joint to the ground)."""
     return node_dofs(node, "all")
@@ -144,16 +158,21 @@ def assemble_matrix(mesh: Mesh, element_matrices: NDArray, sparse: bool | None =
 
     Dense ndarray for small meshes, scipy CSR when ``sparse`` (default: n_elements > SPARSE_THRESHOLD).
     """
+    return assemble_chain(element_matrices, sparse)
+
+
+def assemble_chain(element_matrices: NDArray, sparse: bool | None = None):
+    """assemble_matrix for any chain of len(element_matrices) elements (element e owns dofs 6e..6e+11)."""
+    n_el = element_matrices.shape[0]
+    n_dof = DOFS_PER_NODE * (n_el + 1)
     if sparse is None:
-        sparse = mesh.n_elements > SPARSE_THRESHOLD
-    dofs = mesh.element_dofs
+        sparse = n_el > SPARSE_THRESHOLD
+    dofs = DOFS_PER_NODE * np.arange(n_el)[:, None] + np.arange(2 * DOFS_PER_NODE)
     if sparse:
         rows = np.broadcast_to(dofs[:, :, None], element_matrices.shape)
         cols = np.broadcast_to(dofs[:, None, :], element_matrices.shape)
-        return sp.coo_array(
-            (element_matrices.ravel(), (rows.ravel(), cols.ravel())), shape=(mesh.n_dof, mesh.n_dof)
-        ).tocsr()
-    out = np.zeros((mesh.n_dof, mesh.n_dof), dtype=element_matrices.dtype)
+        return sp.coo_array((element_matrices.ravel(), (rows.ravel(), cols.ravel())), shape=(n_dof, n_dof)).tocsr()
+    out = np.zeros((n_dof, n_dof), dtype=element_matrices.dtype)
     np.add.at(out, (dofs[:, :, None], dofs[:, None, :]), element_matrices)
     return out
 

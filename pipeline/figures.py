@@ -1,0 +1,232 @@
+"""Figures of a run (the only module that imports matplotlib): PNG, SVG or PDF, no display.
+
+The plot functions build matplotlib Figures (object API, no pyplot state) and do no I/O; a
+``FigureWriter`` writes them. Every figure has fixed margins (no tight or constrained layout: their
+text measuring took 0.15 s of the 0.2 s per figure), one unit per axis (panels where a quantity has
+two units), and one caption line in its title. PNGs are drawn on the Agg canvas in the caller's thread
+and encoded (zlib, which releases the GIL: 0.05 s of the 0.09 s per 300 dpi figure) and written on a
+background thread, so encoding overlaps the next figure.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from .ancf import Mesh, body_outline, position_at
+from .atomic import atomic_path
+
+MS = 1e3  # s -> ms for time axes
+FORMATS = ("png", "svg", "pdf")
+#: Resolution of PNG figures (print quality; SVG and PDF are vector).
+PNG_DPI = 300
+#: A log axis shows at most this many decades below the data's maximum (no empty decades of floor).
+LOG_DECADES = 6
+
+
+def _figure(width_in: float, height_in: float, rows: int = 1):
+    """A figure with fixed margins and `rows` stacked axes sharing x."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in))
+    fig.subplots_adjust(left=0.14, right=0.97, bottom=0.12 if rows == 1 else 0.08, top=0.9, hspace=0.35)
+    axes = [fig.add_subplot(rows, 1, i + 1) for i in range(rows)]
+    for ax in axes[1:]:
+        ax.sharex(axes[0])
+    return fig, axes
+
+
+class FigureWriter:
+    """Writes figures in one format ("png", "svg" or "pdf") into a folder; use as a context manager.
+
+    ``save(fig, stem)`` returns the file's path at once; ``close()`` (the end of the with block) waits
+    for the background PNG encodes and raises the first error, so every file exists and is whole
+    (written atomically) when it returns.
+    """
+
+    def __init__(self, out_dir: Path, fmt: str = "png") -> None:
+        if fmt not in FORMATS:
+            raise ValueError(f"figure format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+        self.out_dir, self.fmt = Path(out_dir), fmt
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="msc-figures") if fmt == "png" else None
+        self._jobs: list[Future] = []
+
+    def save(self, fig, stem: str) -> Path:
+        path = self.out_dir / f"{stem}.{self.fmt}"
+        if self._pool is None:
+            with atomic_path(path, suffix="." + self.fmt) as tmp:
+                fig.savefig(tmp, format=self.fmt)
+            return path
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        fig.set_dpi(PNG_DPI)
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        rgba = np.asarray(canvas.buffer_rgba()).copy()
+        self._jobs.append(self._pool.submit(_write_png, path, rgba))
+        return path
+
+    def close(self) -> None:
+        if self._pool is None:
+            return
+        try:
+            for job in self._jobs:
+                job.result()
+        finally:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __enter__(self) -> "FigureWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _write_png(path: Path, rgba: np.ndarray) -> None:
+    from PIL import Image  # a dependency of matplotlib
+
+    with atomic_path(path, suffix=".png") as tmp:
+        # zlib level 1: 2.6x faster than the default 6, files about 3x larger (100-200 kB)
+        Image.fromarray(rgba, "RGBA").save(tmp, format="png", compress_level=1, dpi=(PNG_DPI, PNG_DPI))
+
+
+def _log_limits(ax, values: np.ndarray) -> None:
+    top = float(np.nanmax(values)) if values.size else 0.0
+    if top > 0:
+        positive = values[values > 0]
+        bottom = max(float(positive.min()), top * 10.0 ** -LOG_DECADES)
+        ax.set_ylim(bottom * 0.8, top * 1.5)
+
+
+# --- the run: motion, gradients, forces, tracking --------------------------------------------------
+def node_displacements(mesh: Mesh, times_s, q, fwd_times_s=None, fwd_q=None, n_snapshots: int = 6):
+    """Centreline and nodes at several times, inverse (solid) and forward (dashed): like Fig. 7."""
+    fig, (ax,) = _figure(6, 5)
+    picks = np.linspace(0, len(times_s) - 1, n_snapshots).round().astype(int)
+    x1 = np.linspace(0.0, mesh.length_m, 81)
+    from matplotlib import colormaps
+
+    cmap = colormaps["viridis"]
+    for j, k in enumerate(picks):
+        color = cmap(j / max(1, n_snapshots - 1))
+        line = position_at(mesh, q[k], x1, np.zeros_like(x1))
+        nodes = q[k].reshape(-1, 6)[:, :2]
+        ax.plot(line[:, 0], line[:, 1], "-", color=color, label=f"t = {times_s[k] * MS:.1f} ms")
+        ax.plot(nodes[:, 0], nodes[:, 1], "o", color=color, ms=3)
+        if fwd_q is not None:
+            kf = int(np.argmin(np.abs(fwd_times_s - times_s[k])))
+            fl = position_at(mesh, fwd_q[kf], x1, np.zeros_like(x1))
+            ax.plot(fl[:, 0], fl[:, 1], "--", color="k", lw=0.8)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m)")
+    ax.set_title("Centreline over time (solid: inverse, dashed: forward)", fontsize="medium")
+    ax.legend(fontsize=7)
+    return fig
+
+
+def gradient_norms(which: str, times_s, q, fwd_times_s=None, fwd_q=None, nodes=(5, 9)):
+    """|r_x| or |r_y| at the given (1-based) nodes, inverse vs forward: like Figs. 8-11, 15, 18."""
+    off = {"r_x": 2, "r_y": 4}[which]
+    fig, (ax,) = _figure(6, 3.5)
+    n_nodes = q.shape[1] // 6
+    for n in nodes:
+        if n > n_nodes:
+            continue
+        d = 6 * (n - 1) + off
+        ax.plot(times_s * MS, np.linalg.norm(q[:, d:d + 2], axis=1), "-", label=f"node {n} inverse")
+        if fwd_q is not None:
+            ax.plot(fwd_times_s * MS, np.linalg.norm(fwd_q[:, d:d + 2], axis=1), "--", label=f"node {n} forward")
+    ax.set_xlabel("time (ms)")
+    ax.set_ylabel(f"|{which}| (-)")
+    ax.set_title(f"Norm of {which} = dr/d{'x1' if which == 'r_x' else 'x2'}", fontsize="medium")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def final_shape(mesh: Mesh, q0, q_end, fwd_q_end=None):
+    """Initial and final body outlines: like Figs. 12, 16, 19."""
+    fig, (ax,) = _figure(6, 5)
+    for q, label in ((q0, "initial"), (q_end, "final (inverse)")):
+        o = body_outline(mesh, q, 81)
+        ax.plot(o[:, 0], o[:, 1], "-", label=label)
+    if fwd_q_end is not None:
+        o = body_outline(mesh, fwd_q_end, 81)
+        ax.plot(o[:, 0], o[:, 1], "k--", lw=0.8, label="final (forward)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m)")
+    ax.legend(fontsize=7)
+    ax.set_title("Body outline", fontsize="medium")
+    return fig
+
+
+def node_forces(times_s, actuation, node: int = 5):
+    """The six generalized actuation forces of one (1-based) node over time, like Fig. 22: the two
+    position forces (N) above, the four gradient forces (N m) below."""
+    d = 6 * (node - 1)
+    fig, (top, bottom) = _figure(6, 5, rows=2)
+    for j, name in enumerate(("F_x", "F_y")):
+        top.plot(times_s * MS, actuation[:, d + j], label=name)
+    for j, name in enumerate(("F_rx1", "F_rx2", "F_ry1", "F_ry2")):
+        bottom.plot(times_s * MS, actuation[:, d + 2 + j], label=name)
+    top.set_ylabel("position forces (N)")
+    bottom.set_ylabel("gradient forces (N m)")
+    bottom.set_xlabel("time (ms)")
+    top.set_title(f"Actuation forces Q_ca at node {node}", fontsize="medium")
+    for ax in (top, bottom):
+        ax.legend(fontsize=7, ncol=2)
+        ax.grid(alpha=0.3)
+    return fig
+
+
+def tracking_error(times_s, position_error_m):
+    """Max node position error of the forward check over time (mm, log axis over the data's range)."""
+    fig, (ax,) = _figure(6, 3)
+    err_mm = 1e3 * np.asarray(position_error_m).max(axis=1)
+    ax.semilogy(times_s * MS, np.where(err_mm > 0, err_mm, np.nan))
+    _log_limits(ax, err_mm)
+    ax.set_xlabel("time (ms)")
+    ax.set_ylabel("max |r_fwd - r_inv| (mm)")
+    ax.set_title("Forward-check tracking error", fontsize="medium")
+    ax.grid(alpha=0.3)
+    return fig
+
+
+# --- the pressure stage ------------------------------------------------------------------------------
+def pressure_schedule(times_s, pressures_pa, channel_names: Sequence[str], bounds: dict, mode: str):
+    """Channel pressures (kPa) over time with the bounds."""
+    fig, (ax,) = _figure(7, 4)
+    t_ms = MS * np.asarray(times_s)
+    for k, name in enumerate(channel_names):
+        ax.plot(t_ms, 1e-3 * pressures_pa[:, k], label=name)
+    for key, style in (("min_pa", ":"), ("max_pa", "--")):
+        if bounds.get(key) is not None:
+            ax.axhline(1e-3 * bounds[key], color="0.4", ls=style, lw=1, label=key.replace("_pa", " bound"))
+    ax.set_xlabel("time (ms)")
+    ax.set_ylabel("pressure (kPa, gauge)")
+    ax.set_title(f"Actuation pressure ({mode})", fontsize="medium")
+    if len(channel_names) <= 12:
+        ax.legend(fontsize="small")
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def series_plot(times_s, values, ylabel: str, title: str, labels: Sequence[str] | None = None, scale: float = 1.0):
+    """One quantity (one unit) over time: values (n_t,) or (n_t, m), multiplied by scale."""
+    fig, (ax,) = _figure(7, 3.5)
+    v = scale * np.asarray(values, dtype=float).reshape(len(times_s), -1)
+    for j in range(v.shape[1]):
+        ax.plot(MS * np.asarray(times_s), v[:, j], label=None if labels is None else labels[j])
+    ax.set_xlabel("time (ms)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize="medium")
+    if labels is not None and len(labels) <= 12:
+        ax.legend(fontsize="small")
+    ax.grid(alpha=0.3)
+    return fig

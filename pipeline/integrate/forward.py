@@ -1,0 +1,200 @@
+"""integrate(): the generalized-alpha integration of the beam, compiled end to end (steps.alpha_steps).
+
+The forward simulation (supports fixed, loads given as time tables) and the partially constrained
+inverse dynamics (some coordinates prescribed by tables f, f', f'' on the step grid) are the same
+call. Applied loads besides gravity are data, not callbacks, so the whole step loop runs compiled:
+generalized forces Q(t) interpolated linearly in time (the inverse dynamics' actuation forces) and
+follower chamber pressures sum_ch p_ch(t) K_ch q (p interpolated linearly in time; K_ch the constant
+element matrices of pipeline.pressure's Nanson chamber or face-patch loads).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..ancf.compiled import kernel_array as _own
+from ..ancf.forces import BeamModel
+from ..ancf.mesh import free_dofs
+from ..errors import ConvergenceError
+from . import steps
+from .linalg import band_storage, element_bandwidth, free_index_map
+from .scheme import GeneralizedAlpha
+
+
+@dataclass(frozen=True)
+class Loads:
+    """Applied loads besides gravity, as time tables in SI units (times relative to the start, s).
+
+    force_times_s (n_e,), forces (n_e, n_dof): generalized forces (N on positions, N m on gradients),
+    linear in time, held at the ends. pressure_times_s (n_p,), pressures_pa (n_p, n_ch) and
+    chamber_blocks (n_ch, n_el, 12, 12): follower loads Q = sum_ch p_ch(t) K_ch q with K_ch assembled
+    from the element blocks (pipeline.pressure.PressureLayout.element_blocks).
+    """
+
+    force_times_s: NDArray | None = None
+    forces: NDArray | None = None
+    pressure_times_s: NDArray | None = None
+    pressures_pa: NDArray | None = None
+    chamber_blocks: NDArray | None = None
+
+
+@dataclass(frozen=True)
+class Prescribed:
+    """Coordinates driven by tables on the step grid: dofs (n_c,), f, fd, fdd (n_steps + 1, n_c)."""
+
+    dofs: NDArray
+    f: NDArray
+    fd: NDArray
+    fdd: NDArray
+
+
+@dataclass(frozen=True)
+class DynamicSolution:
+    t: NDArray  # (n_out,) s
+    q: NDArray  # (n_out, n_dof)
+    qdot: NDArray  # (n_out, n_dof)
+    qddot: NDArray  # (n_out, n_dof)
+    newton_iterations: int
+    matrix_updates: int = 0  # factorizations of the Newton matrix
+
+
+def _table(times, values, width: int, what: str) -> tuple[NDArray, NDArray]:
+    if times is None and values is None:
+        return np.zeros(0), np.zeros((0, width))
+    times = _own(np.reshape(times, -1))
+    values = _own(np.reshape(values, (len(times), -1)))
+    if values.shape[1] != width:
+        raise ValueError(f"{what}: {values.shape[1]} columns, expected {width}")
+    if len(times) > 1 and np.any(np.diff(times) < 0):
+        raise ValueError(f"{what}: the times must not decrease")
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(values))):
+        raise ValueError(f"{what}: the table holds NaN or infinite values")
+    return times, values
+
+
+def build_system(model: BeamModel, fixed_dofs: NDArray, loads: Loads | None, prescribed: Prescribed | None,
+                 damping: bool, gravity: bool, n_steps: int) -> steps.StepSystem:
+    """The StepSystem of one integration (the compiled loop's view of the problem)."""
+    if model.fused_layout is None:
+        raise ValueError("the compiled integrator needs the standard quadrature rules (build_model)")
+    mesh = model.mesh
+    n_dof, n_el = mesh.n_dof, mesh.n_elements
+    loads = loads or Loads()
+    pres_dofs = np.zeros(0, dtype=np.int64) if prescribed is None else np.asarray(prescribed.dofs, dtype=np.int64)
+    free = free_dofs(n_dof, fixed_dofs, pres_dofs).astype(np.int64)
+    gmap = free_index_map(n_dof, free)
+    width = max(element_bandwidth(gmap, n_el), 0)
+    if prescribed is None:
+        f = fd = fdd = np.zeros((n_steps + 1, 0))
+    else:
+        f, fd, fdd = (_own(np.reshape(np.asarray(x, dtype=float), (n_steps + 1, len(pres_dofs))))
+                      for x in (prescribed.f, prescribed.fd, prescribed.fdd))
+    force_t, forces = _table(loads.force_times_s, loads.forces, n_dof, "generalized force table")
+    if loads.chamber_blocks is None:
+        blocks = np.zeros((0, n_el, 12, 12))
+        p_t, p = np.zeros(0), np.zeros((0, 0))
+    else:
+        blocks = _own(np.reshape(loads.chamber_blocks, (-1, n_el, 12, 12)))
+        p_t, p = _table(loads.pressure_times_s, loads.pressures_pa, blocks.shape[0], "pressure table")
+        if len(p_t) == 0:
+            raise ValueError("chamber loads need a pressure table (pressure_times_s, pressures_pa)")
+    viscous = bool(damping and (model.fused_layout.mu != 0.0 or model.fused_layout.lam != 0.0))
+    return steps.StepSystem(
+        model.fused_layout, _own(model.element_mass_matrices), _own(model.gravity_force if gravity else np.zeros(n_dof)),
+        viscous, _own(free, np.int64), _own(gmap, np.int64), width, width, _own(pres_dofs, np.int64), f, fd, fdd,
+        force_t, forces, p_t, p, blocks,
+    )
+
+
+def workspace(system: steps.StepSystem, n_dof: int) -> steps.Workspace:
+    n_f = system.free.shape[0]
+    one = lambda: np.zeros((1, n_dof))  # noqa: E731
+    return steps.Workspace(
+        one(), one(), one(), one(), one(), np.zeros(n_f), np.zeros(n_f), np.zeros(n_f),
+        np.zeros(system.chamber_blocks.shape[0]), np.zeros(n_dof), np.zeros((system.element_mass.shape[0], 12, 12)),
+        band_storage(n_f, system.kl, system.ku), np.zeros(n_f, dtype=np.int64),
+    )
+
+
+def integrate(
+    model: BeamModel,
+    q0: NDArray,
+    v0: NDArray,
+    t_end: float,
+    dt: float,
+    fixed_dofs: NDArray,
+    loads: Loads | None = None,
+    damping: bool = True,
+    gravity: bool = True,
+    scheme: GeneralizedAlpha = GeneralizedAlpha(),
+    output_times: NDArray | None = None,
+    tol: float = 1e-10,
+    max_iterations: int = 20,
+    progress: Callable[[float], None] | None = None,
+    prescribed: Prescribed | None = None,
+) -> DynamicSolution:
+    """Integrate M q'' = Q from (q0, v0) at t = 0 to t_end with steps dt (generalized-alpha, modified Newton).
+
+    The fixed dofs keep their initial values; prescribed dofs follow their tables (their entries of q0
+    and v0 are ignored). Results are stored at ``output_times`` (default: every step); they must lie
+    on the step grid. Converged when the position-level Newton step is at most tol * max(1, |q0|).
+    ``progress(t)`` is called about every 1 % of the steps.
+    """
+    n_steps = int(round(t_end / dt))
+    if n_steps < 1 or abs(n_steps * dt - t_end) > 1e-9 * max(t_end, 1.0):
+        raise ValueError(f"t_end = {t_end} s must be a positive multiple of dt = {dt} s")
+    grid = np.arange(n_steps + 1) * dt
+    if output_times is None:
+        out_steps = np.arange(n_steps + 1)
+    else:
+        output_times = np.asarray(output_times, dtype=float)
+        out_steps = np.rint(output_times / dt).astype(np.int64)
+        if (
+            np.any(np.abs(out_steps * dt - output_times) > 1e-9 * max(t_end, 1.0))
+            or out_steps.max() > n_steps
+            or out_steps.min() < 0  # a negative index would silently store the last step
+        ):
+            raise ValueError("output_times must lie on the integration step grid")
+    out_index = -np.ones(n_steps + 1, dtype=np.int64)
+    out_index[out_steps] = np.arange(len(out_steps))
+    system = build_system(model, fixed_dofs, loads, prescribed, damping, gravity, n_steps)
+    n_dof = model.n_dof
+    w = workspace(system, n_dof)
+    q = np.array(q0, dtype=float)
+    v = np.array(v0, dtype=float)
+    fixed = np.setdiff1d(np.arange(n_dof), np.concatenate([system.free, system.prescribed]))
+    v[fixed] = 0.0
+    w.q[0], w.v[0] = q, v
+    x, vf = q[system.free].copy(), v[system.free].copy()
+    acc = np.zeros(len(system.free))
+    status = steps.initial_acceleration(system, x, vf, acc, w)
+    if status != 0:
+        raise ConvergenceError("the mass matrix of the free coordinates is singular; check the supports")
+    a = acc.copy()  # the acceleration-like variable starts at the acceleration
+    n_out = len(out_steps)
+    Q_out, V_out, A_out = np.zeros((n_out, n_dof)), np.zeros((n_out, n_dof)), np.zeros((n_out, n_dof))
+    if out_index[0] >= 0:
+        Q_out[out_index[0]], V_out[out_index[0]], A_out[out_index[0]] = w.q[0], w.v[0], w.acc_full[0]
+    newton = steps.NewtonSettings(float(tol * max(1.0, np.linalg.norm(q))), int(max_iterations))
+    coefficients = scheme.coefficients(dt)
+    istate = np.array([1, 0, 0, 0], dtype=np.int64)
+    chunk = n_steps if progress is None else max(1, n_steps // 100)
+    while istate[0] <= n_steps:
+        k_first = int(istate[0])
+        k_stop = min(n_steps, k_first + chunk - 1)
+        status = steps.alpha_steps(system, coefficients, newton, grid, istate, k_stop, x, vf, a, acc, w,
+                                   out_index, Q_out, V_out, A_out)
+        if status != steps.STEPS_DONE:
+            t = grid[int(istate[0])]
+            what = ("has a singular Newton matrix" if status == steps.STEPS_SINGULAR
+                    else f"did not converge in {max_iterations} Newton iterations")
+            raise ConvergenceError(f"implicit step at t = {t:.6g} s {what}; reduce the time step "
+                                   "(solver.time_step_s) or check that the applied loads are finite")
+        if progress is not None:
+            for k in range(k_first, int(istate[0])):
+                progress(float(grid[k]))
+    return DynamicSolution(grid[out_steps], Q_out, V_out, A_out, int(istate[1]), int(istate[2]))

@@ -1,0 +1,274 @@
+"""The compiled generalized-alpha step loop: one loop for the forward simulation and the partially
+constrained inverse dynamics.
+
+Coordinates split into free ones (integrated), prescribed ones (a table f, f', f'' on the step grid:
+the rheonomic constraints of the partially constrained inverse) and fixed ones (supports: their
+initial value, zero rate). Per step the residual of the free equations
+
+    r(q''_new) = (M q''_full - Q_k - Q_v - Q_g - Q_ext(t) - sum_ch p_ch(t) K_ch q)[free]
+
+is driven to zero by a modified Newton method: the Newton matrix A = M + b_q K_t + b_v C_t (K_t =
+-dQ/dq with the analytic elastic, viscous and follower-pressure parts, C_t = -dQ/dq'; b_q, b_v from
+the update formula) is assembled from element blocks into band storage and factorized only when
+there is none yet or when the iteration contracts slowly (a step larger than REFRESH_RATIO times the
+previous one) or stops being finite; otherwise the factors of an earlier state are reused, across
+steps. Converged when |dq''| b_q <= tol (a position-level step, m).
+
+Everything the loop needs about the problem is one frozen ``StepSystem`` (a NamedTuple, which numba
+takes as one argument).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from ..ancf.compiled import FusedLayout, element_tangents_into, inertia_into, internal_forces_into
+from .linalg import band_add_blocks, band_lu_factor, band_lu_solve
+from .scheme import alpha_update, newton_factors
+from .tables import interpolate_row_into
+
+#: A Newton step larger than this times the previous one, with reused factors, refreshes the matrix.
+REFRESH_RATIO = 0.5
+
+#: alpha_steps results
+STEPS_DONE, STEPS_NOT_CONVERGED, STEPS_SINGULAR = 0, 1, 2
+
+
+class StepSystem(NamedTuple):
+    """The problem of one integration, arrays in SI units.
+
+    layout: the element kernels' FusedLayout; element_mass: (n_el, 12, 12); gravity: (n_dof,) the
+    gravity force (zeros when off); viscous: Navier-Stokes damping on; free: (n_f,) int64 integrated
+    dofs; gmap: (n_dof,) int64 position among the free dofs (-1: not free); kl, ku: the band of the
+    Newton matrix; prescribed: (n_c,) int64 dofs driven by the tables f, fd, fdd (n_steps + 1, n_c)
+    on the step grid; force_times (n_e,), forces (n_e, n_dof): generalized forces interpolated in
+    time (n_e = 0: none); pressure_times (n_p,), pressures (n_p, n_ch), chamber_blocks
+    (n_ch, n_el, 12, 12): follower loads sum_ch p_ch(t) K_ch q (n_ch = 0: none).
+    """
+
+    layout: FusedLayout
+    element_mass: NDArray
+    gravity: NDArray
+    viscous: bool
+    free: NDArray
+    gmap: NDArray
+    kl: int
+    ku: int
+    prescribed: NDArray
+    f: NDArray
+    fd: NDArray
+    fdd: NDArray
+    force_times: NDArray
+    forces: NDArray
+    pressure_times: NDArray
+    pressures: NDArray
+    chamber_blocks: NDArray
+
+
+class NewtonSettings(NamedTuple):
+    tol_abs: float  # m: converged when the position-level Newton step is at most this
+    max_iterations: int
+
+
+class Workspace(NamedTuple):
+    """Scratch arrays of the loop (allocated once by the caller)."""
+
+    q: NDArray  # (1, n_dof) full coordinates of the current iterate
+    v: NDArray  # (1, n_dof)
+    acc_full: NDArray  # (1, n_dof) full accelerations (prescribed f'', zero on supports)
+    Q: NDArray  # (1, n_dof) applied forces
+    Ma: NDArray  # (1, n_dof) M q''
+    r: NDArray  # (n_f,) residual
+    da: NDArray  # (n_f,) Newton correction
+    acc_new: NDArray  # (n_f,) trial acceleration
+    p_now: NDArray  # (n_ch,) pressures at the current time
+    ext_now: NDArray  # (n_dof,) external generalized force at the current time
+    blocks: NDArray  # (n_el, 12, 12)
+    ab: NDArray  # band storage of the Newton matrix
+    piv: NDArray  # (n_f,) int64 pivots
+
+
+@njit(cache=True)
+def _loads_at(system, t, w):
+    """Pressures and external forces at time t into the workspace."""
+    interpolate_row_into(system.pressure_times, system.pressures, t, w.p_now)
+    if system.force_times.shape[0] > 0:
+        interpolate_row_into(system.force_times, system.forces, t, w.ext_now)
+
+
+@njit(cache=True)
+def _prescribe(system, k, w):
+    """The prescribed dofs at step k (position, rate, acceleration)."""
+    for i in range(system.prescribed.shape[0]):
+        d = system.prescribed[i]
+        w.q[0, d], w.v[0, d], w.acc_full[0, d] = system.f[k, i], system.fd[k, i], system.fdd[k, i]
+
+
+@njit(cache=True, fastmath={"contract"})
+def residual_into(system, w, load_scale=1.0):
+    """w.r = (M q''_full - Q)[free] at the state in w (w.q, w.v, w.acc_full, w.p_now, w.ext_now), with
+    the applied loads (gravity, external forces, pressures) scaled by load_scale (statics' load steps)."""
+    n_dof = w.q.shape[1]
+    for j in range(n_dof):
+        w.Q[0, j] = load_scale * system.gravity[j]
+        w.Ma[0, j] = 0.0
+    if system.force_times.shape[0] > 0:
+        for j in range(n_dof):
+            w.Q[0, j] += load_scale * w.ext_now[j]
+    internal_forces_into(w.q, w.v, system.layout, True, system.viscous, w.Q)
+    blocks = system.chamber_blocks
+    for ch in range(blocks.shape[0]):
+        p = load_scale * w.p_now[ch]
+        if p == 0.0:
+            continue
+        for e in range(blocks.shape[1]):
+            b = 6 * e
+            for i in range(12):
+                s = 0.0
+                for j in range(12):
+                    s += blocks[ch, e, i, j] * w.q[0, b + j]
+                w.Q[0, b + i] += p * s
+    inertia_into(w.acc_full, system.element_mass, w.Ma)
+    for j in range(system.free.shape[0]):
+        d = system.free[j]
+        w.r[j] = w.Ma[0, d] - w.Q[0, d]
+
+
+@njit(cache=True, fastmath={"contract"})
+def factorize_newton_matrix(system, w, b_q, b_v, mass_scale=1.0, load_scale=1.0):
+    """w.ab, w.piv <- LU of A = mass_scale M + b_q K_t + b_v C_t on the free dofs at the state in w
+    (pressures scaled by load_scale); returns the band LU status (0: ok, > 0: singular at that column).
+    Statics: mass_scale 0, b_q 1, b_v 0 (the tangent stiffness)."""
+    n_el = system.element_mass.shape[0]
+    for e in range(n_el):
+        for i in range(12):
+            for j in range(12):
+                w.blocks[e, i, j] = mass_scale * system.element_mass[e, i, j]
+    if b_q != 0.0 or b_v != 0.0:
+        element_tangents_into(w.q, w.v, 0, system.layout, True, system.viscous, b_q, b_v, w.blocks)
+    cb = system.chamber_blocks
+    for ch in range(cb.shape[0]):
+        s = b_q * load_scale * w.p_now[ch]
+        if s == 0.0:
+            continue
+        for e in range(n_el):
+            for i in range(12):
+                for j in range(12):
+                    w.blocks[e, i, j] -= s * cb[ch, e, i, j]  # K_t of the follower load p K q is -p K
+    w.ab[:, :] = 0.0
+    band_add_blocks(w.ab, system.kl, system.ku, w.blocks, system.gmap)
+    return band_lu_factor(w.ab, system.kl, system.ku, w.piv)
+
+
+@njit(cache=True, fastmath={"contract"})
+def initial_acceleration(system, x, v, acc, w):
+    """acc <- M_ff^-1 (Q - M_fp q''_p)[free] at step 0 (the free coordinates x, v written into w)."""
+    _prescribe(system, 0, w)
+    _loads_at(system, 0.0, w)
+    for j in range(x.shape[0]):
+        d = system.free[j]
+        w.q[0, d], w.v[0, d], w.acc_full[0, d] = x[j], v[j], 0.0
+    residual_into(system, w)
+    status = factorize_newton_matrix(system, w, 0.0, 0.0)
+    if status != 0:
+        return status
+    for j in range(x.shape[0]):
+        acc[j] = -w.r[j]
+    band_lu_solve(w.ab, system.kl, system.ku, w.piv, acc)
+    for j in range(x.shape[0]):
+        w.acc_full[0, system.free[j]] = acc[j]
+    return 0
+
+
+@njit(cache=True)
+def _correction(system, w, b_q):
+    """w.da = -A^-1 w.r with the current factors; returns the position-level size |da| b_q (m)."""
+    n = w.da.shape[0]
+    for j in range(n):
+        w.da[j] = -w.r[j]
+    band_lu_solve(w.ab, system.kl, system.ku, w.piv, w.da)
+    step = 0.0
+    for j in range(n):
+        step += w.da[j] * w.da[j]
+    return np.sqrt(step) * b_q
+
+
+@njit(cache=True, fastmath={"contract"})
+def alpha_steps(system, c, newton, grid, istate, k_stop, x, v, a, acc, w, out_index, OUT_Q, OUT_V, OUT_A):
+    """Generalized-alpha steps k = istate[0] .. k_stop on the grid (n_steps + 1,) s.
+
+    State between calls: x, v, a, acc (n_f,) the free coordinates, rates, acceleration-like variable
+    and accelerations at step k - 1; istate = [k, total Newton iterations, factorizations, factors
+    valid (0/1)]. Rows of converged steps with out_index[k] >= 0 go to OUT_Q, OUT_V, OUT_A (full
+    coordinates). Returns STEPS_DONE, or STEPS_NOT_CONVERGED / STEPS_SINGULAR with istate[0] at the
+    failed step.
+    """
+    n = x.shape[0]
+    b_q, b_v = newton_factors(c)
+    k = istate[0]
+    while k <= k_stop:
+        t = grid[k]
+        _prescribe(system, k, w)
+        _loads_at(system, t, w)
+        for j in range(n):
+            w.acc_new[j] = acc[j]
+        prev = np.inf
+        fresh = False
+        converged = False
+        budget = newton.max_iterations
+        it = 0
+        while it < budget:
+            for j in range(n):
+                d = system.free[j]
+                qn, vn, _ = alpha_update(x[j], v[j], a[j], acc[j], w.acc_new[j], c)
+                w.q[0, d], w.v[0, d], w.acc_full[0, d] = qn, vn, w.acc_new[j]
+            residual_into(system, w)
+            if istate[3] == 0:
+                if factorize_newton_matrix(system, w, b_q, b_v) != 0:
+                    istate[0] = k
+                    return STEPS_SINGULAR
+                istate[2] += 1
+                istate[3] = 1
+                fresh = True
+            step = _correction(system, w, b_q)
+            istate[1] += 1
+            stale_limit = it == budget - 1 and budget == newton.max_iterations
+            if not fresh and (not np.isfinite(step) or (it >= 1 and step > REFRESH_RATIO * prev) or stale_limit):
+                # slow contraction, a blow-up, or the iteration limit with factors of an earlier
+                # state: refresh them at this iterate (and, at the limit, allow a second budget)
+                if factorize_newton_matrix(system, w, b_q, b_v) != 0:
+                    istate[0] = k
+                    return STEPS_SINGULAR
+                istate[2] += 1
+                fresh = True
+                if stale_limit:
+                    budget += newton.max_iterations
+                step = _correction(system, w, b_q)
+            if not np.isfinite(step):
+                break
+            for j in range(n):
+                w.acc_new[j] += w.da[j]
+            prev = step
+            if step <= newton.tol_abs:
+                converged = True
+                break
+            it += 1
+        if not converged:
+            istate[0] = k
+            return STEPS_NOT_CONVERGED
+        for j in range(n):  # the update formula with the converged acceleration
+            d = system.free[j]
+            x[j], v[j], a[j] = alpha_update(x[j], v[j], a[j], acc[j], w.acc_new[j], c)
+            acc[j] = w.acc_new[j]
+            w.q[0, d], w.v[0, d], w.acc_full[0, d] = x[j], v[j], acc[j]
+        row = out_index[k]
+        if row >= 0:
+            for j in range(w.q.shape[1]):
+                OUT_Q[row, j], OUT_V[row, j], OUT_A[row, j] = w.q[0, j], w.v[0, j], w.acc_full[0, j]
+        k += 1
+    istate[0] = k
+    return STEPS_DONE

@@ -1,0 +1,216 @@
+"""pipeline.integrate against independent references: the analytic element tangents against the einsum
+and complex-step kernels, the compiled modified-Newton loop against the full-Newton Python oracle
+(tests/oracle_integrators.py) with generalized-force tables and follower chamber pressures, the static
+solver against a dense Newton with the oracle's tangent, and every sensitivity against finite
+differences of the solve itself."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from oracle_integrators import integrate_python
+from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, elastic_forces, node_dofs, pinned_dofs
+from pipeline.ancf.compiled import element_tangents, element_tangents_batch
+from pipeline.ancf.forces import _vectors, element_damping_matrix, element_damping_stiffness, element_elastic_tangent
+from pipeline.errors import ConvergenceError
+from pipeline.integrate import GeneralizedAlpha, Loads, equilibrium_sensitivity, integrate, interpolate_rows, solve_static
+from pipeline.pressure import build_layout
+
+ACTUATOR = Mesh.straight(8, 0.112, 0.015, 0.015)
+MATERIAL = Material(viscosity_pa_s=1000.0)
+
+
+def chambers(mesh: Mesh, lines=("main",) * 8) -> SimpleNamespace:
+    le = mesh.length_m / mesh.n_elements
+    return SimpleNamespace(
+        mode="shared" if len(set(lines)) == 1 else "per_line", points=[],
+        chambers=[SimpleNamespace(x1_start_m=(j + 0.1) * le, x1_end_m=(j + 0.9) * le, offset_m=0.25 * mesh.height_m,
+                                  height_m=0.3 * mesh.height_m, line=lines[j], polygon_m=None)
+                  for j in range(mesh.n_elements)])
+
+
+def bent_state(mesh: Mesh, seed: int = 1):
+    rng = np.random.default_rng(seed)
+    q = mesh.reference + 5e-3 * mesh.length_m * rng.standard_normal(mesh.n_dof)
+    q[1::6] += 0.3 * mesh.length_m * (mesh.node_x1 / mesh.length_m) ** 2
+    q[2::6] *= 1.02
+    return q, rng.standard_normal(mesh.n_dof)
+
+
+# --- element tangents --------------------------------------------------------------------------------
+TANGENT_CASES = {
+    "straight-split-stress": (Mesh.straight(4, 0.5, 0.2, 0.015), Material()),
+    "tapered-split-bulk": (Mesh.tapered(5, 0.5, 0.2, 0.1, 0.015), Material(bulk_viscosity_pa_s=5e3)),
+    "straight-plain-strain-bulk": (Mesh.straight(3, 0.5, 0.2, 0.015),
+                                   Material(law="plane_strain", poisson_split=False, bulk_viscosity_pa_s=2e3)),
+}
+
+
+@pytest.mark.parametrize("case", TANGENT_CASES, ids=list(TANGENT_CASES))
+def test_analytic_tangents_equal_the_reference_kernels(case):
+    """c_q (K_k + K_v) + c_qd C_d of the compiled kernel against the einsum K_k and C_d and the
+    complex-step K_v = -dQ_v/dq (exact to round-off), at a bent, stretched state with a generic rate."""
+    mesh, material = TANGENT_CASES[case]
+    model = build_model(mesh, material)
+    q, v = bent_state(mesh)
+    e, ed = _vectors(mesh, q), _vectors(mesh, v)
+    K, C, Kv = element_elastic_tangent(model, e), element_damping_matrix(model, e), element_damping_stiffness(model, e, ed)
+    for c_q, c_qd in ((1.0, 0.0), (0.0, 1.0), (0.7, 0.3)):
+        ref = c_q * (K + Kv) + c_qd * C
+        got = element_tangents(q, v, model.fused_layout, c_q, c_qd)
+        assert np.abs(got - ref).max() < 1e-13 * np.abs(ref).max()
+    np.testing.assert_allclose(element_tangents(q, None, model.fused_layout), K, rtol=0, atol=1e-13 * np.abs(K).max())
+    batch = element_tangents_batch(np.stack([q, mesh.reference + 0 * q]), None, model.fused_layout)
+    np.testing.assert_allclose(batch[0], K, rtol=0, atol=1e-13 * np.abs(K).max())
+
+
+# --- the compiled loop against the full-Newton oracle ------------------------------------------------
+def test_forward_loop_matches_full_newton_at_a_tight_tolerance():
+    """The falling clamped actuator (damped): modified Newton with banded LU and analytic tangents
+    gives the full-Newton oracle's states to 1e-9 of the displacement at tol 1e-12 (measured 4e-10),
+    with far fewer factorizations than iterations."""
+    model = build_model(ACTUATOR, MATERIAL)
+    q0, v0 = ACTUATOR.reference, np.zeros(ACTUATOR.n_dof)
+    sol = integrate(model, q0, v0, 0.02, 1e-4, clamped_dofs(0), tol=1e-12)
+    t, q, v, a = integrate_python(model, q0, v0, 0.02, 1e-4, clamped_dofs(0), tol=1e-12)
+    moved = np.abs(q - q0).max()
+    assert moved > 1e-3
+    assert np.abs(sol.q - q).max() < 1e-9 * moved
+    assert np.abs(sol.qdot - v).max() < 1e-8 * np.abs(v).max()
+    assert sol.matrix_updates < sol.newton_iterations / 10
+
+
+def test_follower_pressures_and_force_tables_match_the_oracle_callback():
+    """Two chamber groups with their own pressure schedules plus a generalized-force table, all as
+    data in the compiled loop, against the oracle with the same loads as a Python callback (force and
+    Jacobian), pinned root (gradients free)."""
+    mesh = ACTUATOR
+    model = build_model(mesh, MATERIAL)
+    layout = build_layout(mesh, chambers(mesh, ("a",) * 4 + ("b",) * 4))
+    T, dt = 0.02, 2e-4
+    p_times = np.linspace(0.0, T, 11)
+    p_table = np.stack([4e4 * np.sin(np.pi * p_times / T), 2e4 * (p_times / T) ** 2], 1)
+    f_times = np.linspace(0.0, T, 7)
+    f_table = np.zeros((7, mesh.n_dof))
+    f_table[:, node_dofs(8, "position")[0]] = -2e-3 * np.linspace(0, 1, 7)  # a tip pull growing in time
+    loads = Loads(force_times_s=f_times, forces=f_table, pressure_times_s=p_times, pressures_pa=p_table,
+                  chamber_blocks=layout.element_blocks)
+    fixed = pinned_dofs(0)
+    sol = integrate(model, mesh.reference, np.zeros(mesh.n_dof), T, dt, fixed, loads=loads, tol=1e-12)
+
+    def force_fn(t, q, v):
+        p = interpolate_rows(p_times, p_table, t)[0]
+        J = sum(pc * K for pc, K in zip(p, layout.matrices))
+        return interpolate_rows(f_times, f_table, t)[0] + J @ q, J
+
+    _, q, v, _ = integrate_python(model, mesh.reference, np.zeros(mesh.n_dof), T, dt, fixed, force_fn=force_fn, tol=1e-12)
+    moved = np.abs(q - mesh.reference).max()
+    assert moved > 5e-3  # the pressures bent the body
+    assert np.abs(sol.q - q).max() < 1e-9 * moved
+
+
+def test_rho_inf_one_keeps_linear_energy_and_zero_damps_stiff_modes():
+    """A small undamped vibration that excites the stiff axial and thickness modes too: rho_inf = 1
+    keeps the energy within 3e-5 (measured 1.6e-5 at dt = 0.1 ms), rho_inf = 0.8 loses 2.7 % and
+    rho_inf = 0 about 98 % over 20 ms: the scheme's numerical damping grows as rho_inf falls."""
+    from pipeline.ancf import kinetic_energy, potential_energy
+
+    mesh = ACTUATOR
+    model = build_model(mesh, Material(viscosity_pa_s=0.0), gravity_m_s2=(0.0, 0.0))
+    q0 = mesh.reference.copy()
+    q0[1::6] += 2e-4 * (mesh.node_x1 / mesh.length_m) ** 2
+    energies = {}
+    for rho in (1.0, 0.8, 0.0):
+        s = integrate(model, q0, np.zeros(mesh.n_dof), 0.02, 1e-4, clamped_dofs(0), damping=False, gravity=False,
+                      scheme=GeneralizedAlpha(rho), tol=1e-12)
+        E = kinetic_energy(model, s.qdot) + potential_energy(model, s.q, gravity=False)
+        energies[rho] = E / E[0]
+    assert np.abs(energies[1.0] - 1.0).max() < 3e-5
+    assert 0.5 < energies[0.8][-1] < 0.999 and energies[0.0][-1] < 0.1
+
+
+def test_bad_load_tables_are_refused():
+    model = build_model(ACTUATOR, MATERIAL)
+    run = lambda loads: integrate(model, ACTUATOR.reference, np.zeros(ACTUATOR.n_dof), 1e-3, 1e-4,  # noqa: E731
+                                  clamped_dofs(0), loads=loads)
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        run(Loads(force_times_s=[0.0, 1e-3], forces=np.full((2, ACTUATOR.n_dof), np.nan)))
+    with pytest.raises(ValueError, match="must not decrease"):
+        run(Loads(force_times_s=[1e-3, 0.0], forces=np.zeros((2, ACTUATOR.n_dof))))
+    with pytest.raises(ValueError, match="columns"):
+        run(Loads(force_times_s=[0.0], forces=np.zeros((1, 3))))
+
+
+def test_non_convergence_names_the_time():
+    model = build_model(ACTUATOR, MATERIAL)
+    loads = Loads(force_times_s=[0.0, 1e-3], forces=np.full((2, ACTUATOR.n_dof), 1e9) * (np.arange(ACTUATOR.n_dof) > 5))
+    with pytest.raises(ConvergenceError, match=r"t = 0\.0001 s did not converge in 2 Newton iterations"):
+        integrate(model, ACTUATOR.reference, np.zeros(ACTUATOR.n_dof), 1e-3, 1e-4, clamped_dofs(0), loads=loads,
+                  max_iterations=2)
+
+
+# --- statics and sensitivities -------------------------------------------------------------------------
+def test_static_pressure_equilibrium_is_an_equilibrium_and_bends_the_actuator():
+    """At the solution the residual Q_k + Q_g + p K q vanishes (reference einsum forces); 30 kPa in
+    chambers above the centreline lengthens the top side, so the actuator curls down, 7 mm
+    more than gravity alone; the load steps are reported."""
+    mesh = ACTUATOR
+    model = build_model(mesh, MATERIAL)
+    layout = build_layout(mesh, chambers(mesh))
+    sol = solve_static(model, clamped_dofs(0), pressures_pa=[3e4], chamber_blocks=layout.element_blocks)
+    free = np.arange(6, mesh.n_dof)
+    R = elastic_forces(model, sol.q) + model.gravity_force + 3e4 * (layout.matrices[0] @ sol.q)
+    assert np.abs(R[free]).max() < 1e-8 * np.abs(model.gravity_force).max()
+    tip = node_dofs(8, "position")
+    sag = solve_static(model, clamped_dofs(0)).q[tip[1]]
+    assert sol.q[tip[1]] < sag - 0.005  # measured: 9.8 mm sag alone, 17.0 mm with the pressure
+    assert sol.load_factors[-1] == 1.0 and len(sol.load_factors) >= 10
+
+
+@pytest.mark.parametrize("channel", [0, 1])
+def test_pressure_sensitivity_matches_finite_differences_of_the_static_solve(channel):
+    """dq/dp_ch = K^-1 K_ch q against central differences of the whole nonlinear static solve (two
+    chamber groups, the tangent including the follower part)."""
+    mesh = ACTUATOR
+    model = build_model(mesh, MATERIAL)
+    layout = build_layout(mesh, chambers(mesh, ("a",) * 4 + ("b",) * 4))
+    p = np.array([2e4, 1e4])
+    solve = lambda pp: solve_static(model, clamped_dofs(0), pressures_pa=pp, chamber_blocks=layout.element_blocks,  # noqa: E731
+                                    tol=1e-13).q
+    q = solve(p)
+    rhs = (layout.matrices[channel] @ q)[:, None]
+    dq = equilibrium_sensitivity(model, q, clamped_dofs(0), rhs, pressures_pa=p, chamber_blocks=layout.element_blocks)[:, 0]
+    h = 50.0
+    e = np.eye(2)[channel]
+    fd = (solve(p + h * e) - solve(p - h * e)) / (2 * h)
+    assert np.abs(dq - fd).max() < 1e-5 * np.abs(fd).max()
+
+
+def test_stiffness_sensitivity_matches_finite_differences():
+    """d q / d E at a pressurized equilibrium: Q_k is linear in E, so the right-hand side is Q_k(q) / E."""
+    mesh = ACTUATOR
+    layout = build_layout(mesh, chambers(mesh))
+
+    def solve(E):
+        model = build_model(mesh, Material(youngs_modulus_pa=E, viscosity_pa_s=1000.0))
+        return model, solve_static(model, clamped_dofs(0), pressures_pa=[2e4], chamber_blocks=layout.element_blocks,
+                                   tol=1e-13).q
+
+    E = 1.2e6
+    model, q = solve(E)
+    rhs = (elastic_forces(model, q) / E)[:, None]
+    dq = equilibrium_sensitivity(model, q, clamped_dofs(0), rhs, pressures_pa=[2e4], chamber_blocks=layout.element_blocks)[:, 0]
+    h = 1e3
+    fd = (solve(E + h)[1] - solve(E - h)[1]) / (2 * h)
+    assert np.abs(dq - fd).max() < 1e-5 * np.abs(fd).max()
+
+
+def test_static_solver_reports_a_load_it_cannot_reach():
+    model = build_model(ACTUATOR, MATERIAL)
+    load = np.zeros(ACTUATOR.n_dof)
+    load[node_dofs(8, "position")[0]] = -50.0  # a huge axial push: buckling and beyond
+    with pytest.raises(ConvergenceError, match="static Newton did not converge"):
+        solve_static(model, clamped_dofs(0), load=load, load_steps=2, max_iterations=6)
