@@ -1,7 +1,8 @@
-"""`msc reconstruct`: point file or folder of photos -> shapes.json (ANCF nodal coordinates per frame)."""
+"""`msc reconstruct`: point file, folder of photos or video -> shapes.json (ANCF nodal coordinates per frame)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -9,10 +10,14 @@ import typer
 
 from .main import app
 
+#: The same as pipeline.extract.frames.VIDEO_SUFFIXES (not imported here: that loads OpenCV at every start).
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v")
+
 _EXAMPLE = (
     "Examples:\n\n"
     "  msc reconstruct points.csv --elements 8 --length 0.5 --height 0.2 --out shapes.json\n\n"
     "  msc reconstruct imgs/ --elements 8 --scale 2000 --out shapes.json   (folder of photos)\n\n"
+    "  msc reconstruct run.mp4 --every 0.02 --length 0.112 --roi 200,80,900,600 --clamp-line 240,300,240,420\n\n"
     "Point files: CSV with header frame,time,x1,x2,X,Y[,weight] (s, m), .npz with the same arrays, or the "
     "msc.pointcloud/1 JSON of the imaging stage. x1, x2 are material coordinates in the straight body "
     "(x1 in [0, L], x2 in [-H/2, H/2]); X, Y the measured positions."
@@ -24,24 +29,56 @@ def _fail(message: str, code: int = 1) -> None:
     raise typer.Exit(code)
 
 
-def _parse_color_range(text: str):
+def _numbers(text: str, count: int, option: str, example: str, integer: bool = False) -> tuple:
+    """`count` comma-separated finite numbers, or a usage error naming the option."""
     try:
-        low, high = text.split(":")
-        bounds = tuple(tuple(int(v) for v in part.split(",")) for part in (low, high))
+        values = tuple((int if integer else float)(v) for v in text.split(","))
     except ValueError:
-        bounds = None
-    # OpenCV's HSV ranges: h 0-179, s and v 0-255
-    if bounds is None or any(len(b) != 3 or not (0 <= b[0] <= 179 and 0 <= b[1] <= 255 and 0 <= b[2] <= 255)
-                             for b in bounds):
-        raise typer.BadParameter(f"expected H1,S1,V1:H2,S2,V2 with h in 0-179 and s, v in 0-255 "
-                                 f"(e.g. 35,60,40:85,255,255), got {text!r}", param_hint="--color-range")
-    return bounds
+        values = ()
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        kind = "integers" if integer else "numbers"
+        raise typer.BadParameter(f"expected {count} comma-separated {kind} ({example}), got {text!r}",
+                                 param_hint=option)
+    return values
+
+
+def _parse_color_range(text: str):
+    """H1,S1,V1:H2,S2,V2, or several joined by '+' (their union); h1 > h2 wraps around red."""
+    ranges = []
+    for part in text.split("+"):
+        try:
+            low, high = part.split(":")
+            bounds = tuple(tuple(int(v) for v in side.split(",")) for side in (low, high))
+        except ValueError:
+            bounds = None
+        # OpenCV's HSV ranges: h 0-179, s and v 0-255
+        if bounds is None or any(len(b) != 3 or not (0 <= b[0] <= 179 and 0 <= b[1] <= 255 and 0 <= b[2] <= 255)
+                                 for b in bounds):
+            raise typer.BadParameter(f"expected H1,S1,V1:H2,S2,V2 with h in 0-179 and s, v in 0-255, several joined "
+                                     f"by '+' (e.g. 35,60,40:85,255,255 or 170,80,40:10,255,255 around red), got "
+                                     f"{text!r}", param_hint="--color-range")
+        ranges.append(bounds)
+    return tuple(ranges)
+
+
+def _parse_roi(text: str):
+    x, y, w, h = _numbers(text, 4, "--roi", "x,y,w,h in pixels, e.g. 200,80,900,600", integer=True)
+    if x < 0 or y < 0 or w <= 0 or h <= 0:
+        raise typer.BadParameter(f"x, y must be >= 0 and w, h > 0 pixels, got {text!r}", param_hint="--roi")
+    return x, y, w, h
+
+
+def _parse_clamp_line(text: str):
+    line = _numbers(text, 4, "--clamp-line", "x1,y1,x2,y2 in pixels, two points on the clamp face")
+    if math.hypot(line[2] - line[0], line[3] - line[1]) < 2.0:
+        raise typer.BadParameter(f"its two points must be at least 2 px apart, got {text!r}", param_hint="--clamp-line")
+    return line
 
 
 @app.command("reconstruct", help="Fit ANCF nodal coordinates (positions and gradients) to measured points "
              "(paper Sect. 7, Eq. 18) and write shapes.json.\n\n" + _EXAMPLE)
 def reconstruct_command(
-    input_path: Annotated[Path, typer.Argument(metavar="INPUT", help="Point file (.csv, .npz, .json) or a folder of photos.")],
+    input_path: Annotated[Path, typer.Argument(metavar="INPUT", help="Point file (.csv, .npz, .json), a folder of photos or a video file.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Output shapes.json (msc.shapes/1).")] = Path("shapes.json"),
     elements: Annotated[int, typer.Option("--elements", "-n", min=1, help="Number of ANCF elements.")] = 8,
     length: Annotated[Optional[float], typer.Option("--length", help="Body length L in m (from a .json/.npz file or the photos if omitted).")] = None,
@@ -51,31 +88,44 @@ def reconstruct_command(
     scale: Annotated[Optional[float], typer.Option("--scale", metavar="PX_PER_M", help="Photos: image scale in pixels per metre.")] = None,
     marker_size: Annotated[Optional[float], typer.Option("--marker-size", metavar="M", help="Photos: side of an ArUco marker in view, m (scale from the marker).")] = None,
     fixed_end: Annotated[str, typer.Option("--fixed-end", help="Photos: left | right | top | bottom | auto.")] = "auto",
-    color_range: Annotated[Optional[str], typer.Option("--color-range", metavar="H1,S1,V1:H2,S2,V2", help="Photos: HSV range of the body (default: automatic segmentation).")] = None,
+    color_range: Annotated[Optional[str], typer.Option("--color-range", metavar="H1,S1,V1:H2,S2,V2", help="Photos: HSV range of the body, several joined by '+'; h1 > h2 wraps around red (default: automatic segmentation).")] = None,
     markers: Annotated[bool, typer.Option("--markers", help="Photos: use coloured dot markers at known material positions.")] = False,
+    roi: Annotated[Optional[str], typer.Option("--roi", metavar="X,Y,W,H", help="Photos: look only at this rectangle (pixels), e.g. inside a lab frame.")] = None,
+    exclude: Annotated[Optional[Path], typer.Option("--exclude", metavar="MASK.png", help="Photos: a mask of the photos' size; its non-black pixels are ignored.")] = None,
+    clamp_line: Annotated[Optional[str], typer.Option("--clamp-line", metavar="X1,Y1,X2,Y2", help="Photos: two points (pixels) on the clamp face where the body leaves the mount.")] = None,
+    every: Annotated[Optional[float], typer.Option("--every", metavar="S", help="Video: use one frame every S seconds of stream time (default: every frame).")] = None,
     no_log: Annotated[bool, typer.Option("--no-log", help="Write no <OUT stem>_reconstruct.rrd / .mcap logs beside the output.")] = False,
 ) -> None:
-    """Parse and check the options, open the logs beside OUT, and run extraction (for a folder) and
-    reconstruction; the logs are closed on every way out."""
+    """Parse and check the options, open the logs beside OUT, and run extraction (for photos or a video)
+    and reconstruction; the logs are closed on every way out."""
     from pipeline.record_files import open_recorders
 
+    is_video = input_path.is_file() and input_path.suffix.lower() in VIDEO_SUFFIXES
     inputs = sorted(p for p in input_path.iterdir() if p.is_file()) if input_path.is_dir() else (
         [input_path] if input_path.is_file() else [])
-    _check_options(method, length, height, width, scale, marker_size, fixed_end, out)
-    if color_range:
-        _parse_color_range(color_range)  # a bad range is a usage error before any log is opened
+    _check_options(method, length, height, width, scale, marker_size, fixed_end, out, every)
+    photo = {"color_range": _parse_color_range(color_range) if color_range else None,
+             "roi": _parse_roi(roi) if roi else None,
+             "clamp_line": _parse_clamp_line(clamp_line) if clamp_line else None,
+             "exclude": exclude, "every_s": every}
+    if every is not None and not is_video and input_path.exists():
+        raise typer.BadParameter(f"{input_path} is not a video file ({', '.join(VIDEO_SUFFIXES)}); list the photos "
+                                 "to use in frames.csv instead", param_hint="--every")
     if not input_path.exists():
         _fail(f"{input_path}: no such file or folder; check the path")
+    if exclude is not None and not exclude.is_file():
+        _fail(f"{exclude}: no such file; --exclude needs a mask image (PNG) of the photos' size")
     if no_log:
         _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
-             color_range, markers, None)
+             markers, photo, is_video, None)
         return
     name = f"{out.stem}_reconstruct"
+    new_folder = not out.parent.exists()
     try:
         try:
             with open_recorders(out.parent, inputs=inputs, name=name) as recorder:
                 _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
-                     color_range, markers, recorder)
+                     markers, photo, is_video, recorder)
         except OSError as exc:  # the logs cannot be opened, written or closed (e.g. a read-only folder)
             _fail(f"{exc.filename or out.parent}: {exc.strerror or exc} (opening the logs beside {out}); "
                   "give --out in a writable folder, or --no-log")
@@ -86,18 +136,21 @@ def reconstruct_command(
                     (out.parent / f"{name}{suffix}").unlink(missing_ok=True)
                 except OSError:  # e.g. out.parent is a file: there is nothing to remove
                     pass
+            if new_folder:  # the folder the logs were opened in, if this run made it and it is empty
+                try:
+                    out.parent.rmdir()
+                except OSError:
+                    pass
         raise
 
 
-def _check_options(method, length, height, width, scale, marker_size, fixed_end, out) -> None:
-    import numpy as np
-
+def _check_options(method, length, height, width, scale, marker_size, fixed_end, out, every) -> None:
     method_key = method.strip().lower().replace("-", "_")
     if method_key not in ("auto", "least_squares", "mass_matrix"):
         raise typer.BadParameter(f"{method!r}; use auto, least-squares or mass-matrix", param_hint="--method")
     for name, value in (("--length", length), ("--height", height), ("--width", width), ("--scale", scale),
-                        ("--marker-size", marker_size)):
-        if value is not None and not (np.isfinite(value) and value > 0):
+                        ("--marker-size", marker_size), ("--every", every)):
+        if value is not None and not (math.isfinite(value) and value > 0):
             raise typer.BadParameter(f"must be a positive number, got {value}", param_hint=name)
     if fixed_end not in ("auto", "left", "right", "top", "bottom"):
         raise typer.BadParameter(f"{fixed_end!r}; use left, right, top, bottom or auto", param_hint="--fixed-end")
@@ -107,9 +160,13 @@ def _check_options(method, length, height, width, scale, marker_size, fixed_end,
         _fail(f"{out.parent}: is a file, not a folder; give --out as FOLDER/shapes.json", 2)
 
 
+def _progress(k: int, label: str, seconds: float) -> None:
+    typer.echo(f"extract: photo {k + 1} ({label}) {seconds:.2f} s", err=True)
+
+
 def _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
-         color_range, markers, recorder) -> None:
-    from pipeline.reconstruct import ReconstructionError, reconstruct
+         markers, photo, is_video, recorder) -> None:
+    from pipeline.reconstruct import ReconstructionError, check_shapes, reconstruct
     from pipeline.record import NULL_RECORDER
     from pipeline.shapes_io import InputFileError, read_points, write_shapes
 
@@ -117,25 +174,22 @@ def _run(input_path, out, elements, length, height, width, method, scale, marker
     recorder = NULL_RECORDER if recorder is None else recorder
 
     extraction = None
-    if input_path.is_dir():
-        colors = _parse_color_range(color_range) if color_range else None
+    if input_path.is_dir() or is_video:
         try:
             from pipeline.extract import ExtractionError, ExtractOptions, extract_folder, write_overlays
         except ImportError as exc:
             _fail(f"{input_path}: reading photos needs the imaging stage (pipeline.extract), which is not "
                   f"available in this build ({exc}); give a point file instead")
         options = ExtractOptions(scale_px_per_m=scale, marker_size_m=marker_size, length_m=length,
-                                 fixed_end=fixed_end, color_range=colors, markers=markers)
+                                 fixed_end=fixed_end, markers=markers, **photo)
         try:
-            extraction = extract_folder(input_path, options, recorder)
+            extraction = extract_folder(input_path, options, recorder, progress=_progress)
         except ExtractionError as exc:
             _fail(str(exc))
         cloud = extraction.cloud
         length_m = length if length is not None else extraction.length_m
         height_m = height if height is not None else extraction.height_m
     else:
-        if not input_path.exists():
-            _fail(f"{input_path}: no such file or folder; check the path")
         try:
             points = read_points(input_path)
         except InputFileError as exc:
@@ -154,8 +208,22 @@ def _run(input_path, out, elements, length, height, width, method, scale, marker
     except ReconstructionError as exc:
         _fail(str(exc))
 
+    # photos: frame 0 is the straight rest frame and the first node is clamped, and a shape past the limits
+    # is wrong; a point file is the user's own measurement (or a constructed field): only warnings
+    report = check_shapes(frames, str(input_path), rest_frame=extraction is not None)
+    errors = list(report.errors) if extraction is not None else []
+    warnings = list(extraction.warnings if extraction is not None else report.errors) + list(report.warnings)
+    if errors:
+        more = f"; {len(errors) - 1} more problem(s)" if len(errors) > 1 else ""
+        _fail(f"{errors[0]}: the shape read from the photos is implausible{more}; the body was probably not "
+              "followed (check the photos, --roi, --color-range, --clamp-line, --fixed-end); nothing was written")
+    for message in warnings:
+        typer.echo(f"warning: {message}", err=True)
+        recorder.text("reconstruct/warning", message, level="warning")
+
     try:
-        write_shapes(out, frames, source=str(input_path))
+        write_shapes(out, frames, source=str(input_path),
+                     frame_info=extraction.frame_info() if extraction is not None else None, warnings=warnings)
     except OSError as exc:
         _fail(f"{out}: cannot write ({exc.strerror or exc})")
     overlays = []

@@ -29,7 +29,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from .ancf.mesh import Mesh
-from .ancf.shapes import gauss_legendre, shape_functions
+from .ancf.shapes import gauss_legendre, shape_functions, shape_gradients
 from .artifacts import NodalFrames, PointCloud
 from .record import NULL_RECORDER, Recorder
 
@@ -385,3 +385,107 @@ def _residuals(body, q, frame, material, spatial, n_frames):
         np.maximum.at(peak, frame[sl], d2)
     counts = np.bincount(frame, minlength=n_frames)
     return np.sqrt(sq / counts), np.sqrt(peak)
+
+
+# --- plausibility of the fitted shapes -------------------------------------------------------------
+@dataclass(frozen=True)
+class ShapeLimits:
+    """Limits beyond which fitted shapes are wrong (errors) or suspicious (warnings); shares are of 1
+    (gradients) or of H (lengths)."""
+
+    #: The rest frame's |r_x| at every node: x1 is the rest arc length scaled to L, so |r_x| is 1 up to the
+    #: fit (within 1 % on every rendered photo); 10 % means the body was not followed (a clamp inside it).
+    rest_stretch_error: float = 0.10
+    rest_stretch_warning: float = 0.03
+    #: The rest frame's |r_y| at the fixed node: H is the fixed end's thickness, so it is 1 up to the fit
+    #: (within 1 % on every rendered photo).
+    rest_thickness_error: float = 0.10
+    rest_thickness_warning: float = 0.03
+    #: The fixed node's largest move from the rest frame, as a share of H (photos: 0.01 or less).
+    fixed_node_motion_error: float = 0.25
+    fixed_node_motion_warning: float = 0.10
+    #: Largest curvature times the local half thickness: 1 folds the inner side to nothing, so a fit that
+    #: bends sharper is garbage; the quarter circle of the paper reaches 0.4.
+    bend_error: float = 0.9
+    bend_warning: float = 0.6
+    #: Largest distance of a point from the fitted field, as a share of H (photos: 0.022 at most).
+    residual_error: float = 0.25
+    residual_warning: float = 0.10
+    #: Samples per element for the curvature.
+    samples_per_element: int = 24
+
+
+@dataclass(frozen=True)
+class ShapeReport:
+    """What ``check_shapes`` found: errors (the shapes are wrong) and warnings (suspicious), as messages
+    naming the frame, the node or element, the measured figure and the limit."""
+
+    errors: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
+
+
+def check_shapes(frames: NodalFrames, source: str = "", rest_frame: bool = True,
+                 limits: ShapeLimits = ShapeLimits()) -> ShapeReport:
+    """Plausibility of fitted nodal coordinates: the rest frame's |r_x| and fixed-node |r_y| near 1 (when
+    frame 0 is the straight rest frame, as for photos), the fixed node staying put, no bend sharper than
+    the thickness allows, residuals small against H."""
+    body = body_mesh((frames.n_elements, frames.length_m, frames.height_m, frames.width_m))
+    nodes = np.asarray(frames.q).reshape(len(frames.times_s), body.n_nodes, 6)
+    H = body.height_m
+    where = source or "shapes"
+    errors: list[str] = []
+    warnings: list[str] = []
+
+    def judge(value, error_limit, warning_limit, message):
+        if value > error_limit:
+            errors.append(f"{message} (more than the {error_limit:g} allowed)")
+        elif value > warning_limit:
+            warnings.append(f"{message} (suspicious above {warning_limit:g})")
+
+    if rest_frame:
+        stretch = np.abs(np.linalg.norm(nodes[0, :, 2:4], axis=1) - 1.0)
+        n = int(np.argmax(stretch))
+        judge(stretch[n], limits.rest_stretch_error, limits.rest_stretch_warning,
+              f"{where}: rest frame, node {n + 1}: |r_x| = {np.linalg.norm(nodes[0, n, 2:4]):.3f}, "
+              f"{stretch[n]:.1%} from 1")
+        thickness = abs(float(np.linalg.norm(nodes[0, 0, 4:6])) - 1.0)
+        judge(thickness, limits.rest_thickness_error, limits.rest_thickness_warning,
+              f"{where}: rest frame, fixed node: |r_y| = {np.linalg.norm(nodes[0, 0, 4:6]):.3f}, {thickness:.1%} from 1")
+    motion = np.linalg.norm(nodes[:, 0, :2] - nodes[0, 0, :2], axis=1) / H
+    k = int(np.argmax(motion))
+    judge(motion[k], limits.fixed_node_motion_error, limits.fixed_node_motion_warning,
+          f"{where}: frame {k} (t = {frames.times_s[k]:.4g} s): the fixed node moved by {motion[k] * H * 1e3:.3g} mm "
+          f"= {motion[k]:.2f} H from the rest frame (check --fixed-end)")
+    bend, frame_k, element = _sharpest_bend(body, nodes, limits.samples_per_element)
+    judge(bend, limits.bend_error, limits.bend_warning,
+          f"{where}: frame {frame_k}, element {element + 1}: curvature x half thickness = {bend:.2f}, "
+          "a bend too sharp for the body's thickness")
+    if frames.max_residual_m is not None:
+        residual = np.asarray(frames.max_residual_m) / H
+        k = int(np.argmax(residual))
+        judge(residual[k], limits.residual_error, limits.residual_warning,
+              f"{where}: frame {k}: a point lies {frames.max_residual_m[k] * 1e3:.3g} mm = {residual[k]:.2f} H from the "
+              "fitted shape")
+    return ShapeReport(tuple(errors), tuple(warnings))
+
+
+def _sharpest_bend(body: BodyMesh, nodes: NDArray, per_element: int) -> tuple[float, int, int]:
+    """Largest curvature x half thickness (|r_y| H / 2) over frames and elements: (value, frame, element)."""
+    E, l = body.n_elements, body.element_length_m
+    local = (np.arange(per_element) + 0.5) / per_element * l
+    d = shape_gradients(local, np.zeros_like(local), l)[:, :, 0]  # (m, 6) d s_k / d x1
+    linear = shape_functions(local, np.ones_like(local), l)[:, [2, 5]]  # (m, 2): 1 - xi, xi (r_y is linear)
+    vec = nodes.reshape(nodes.shape[0], -1, 2)  # (F, 3 n_nodes, 2): r, r_x1, r_x2 per node
+    rows = 3 * np.arange(E)[:, None] + np.arange(6)  # (E, 6)
+    e = vec[:, rows]  # (F, E, 6, 2)
+    r_x = np.einsum("mk,feki->femi", d, e)  # (F, E, m, 2)
+    r_y = np.einsum("mk,feki->femi", linear, e[:, :, [2, 5]])  # (F, E, m, 2)
+    angle = np.unwrap(np.arctan2(r_x[..., 1], r_x[..., 0]).reshape(nodes.shape[0], -1), axis=1)
+    speed = np.linalg.norm(r_x, axis=-1).reshape(nodes.shape[0], -1)
+    x1_step = l / per_element
+    kappa = np.abs(np.gradient(angle, axis=1)) / np.maximum(speed * x1_step, 1e-300)
+    half = 0.5 * body.height_m * np.linalg.norm(r_y, axis=-1).reshape(nodes.shape[0], -1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        bend = np.nan_to_num(kappa * half, nan=np.inf)
+    f, j = np.unravel_index(int(np.argmax(bend)), bend.shape)
+    return float(bend[f, j]), int(f), int(j // per_element)

@@ -29,7 +29,13 @@ shapes.json (``write_shapes`` / ``read_shapes``)::
      "coordinate_order": ["x", "y", "r_x1", "r_x2", "r_y1", "r_y2"],
      "method": "least_squares",
      "frames": [{"time_s": 0.0, "nodes": [[x, y, r_x1, r_x2, r_y1, r_y2], ...],   # n_elements + 1 nodes
-                 "rms_residual_m": 1e-5, "max_residual_m": 3e-5, "method": "least_squares"}]}
+                 "rms_residual_m": 1e-5, "max_residual_m": 3e-5, "method": "least_squares",
+                 "image": "frame_000.png", "coverage": 0.999,              # photos only, optional
+                 "columns": {"pressure_pa": 0.0}}],                        # extra frames.csv columns, optional
+     "warnings": ["..."]}                                                   # optional
+
+The optional fields are ignored by ``read_shapes`` (files without them read as before);
+``read_frame_columns`` returns the ``columns``.
 
 Nodes are listed from the fixed end (node 1 in the paper) to the free end; r_x = dr/dx1, r_y = dr/dx2.
 All writes are atomic (temporary file in the same folder, then os.replace).
@@ -40,6 +46,7 @@ from __future__ import annotations
 import io
 import json
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -345,13 +352,27 @@ def write_points_csv(path: Path | str, cloud: PointCloud) -> Path:
 
 
 # --- shapes.json -----------------------------------------------------------------------------------
-def shapes_document(frames: NodalFrames, source: str = "") -> dict:
-    """The msc.shapes/1 document of a NodalFrames (see the module docstring)."""
+def shapes_document(frames: NodalFrames, source: str = "", frame_info: Sequence[Mapping] | None = None,
+                    warnings: Sequence[str] = ()) -> dict:
+    """The msc.shapes/1 document of a NodalFrames (see the module docstring); frame_info: per frame, extra
+    fields merged into its entry (``image``, ``coverage``, ``columns``: {name: number}); warnings: what
+    was suspicious about the input (a top-level list, only when there are any)."""
     nodes = frames.q.reshape(len(frames.times_s), frames.n_elements + 1, 6)
     n = len(frames.times_s)
     rms = frames.rms_residual_m if frames.rms_residual_m is not None else [None] * n
     peak = frames.max_residual_m if frames.max_residual_m is not None else [None] * n
-    return {
+    if frame_info is not None and len(frame_info) != n:
+        raise ValueError(f"frame_info has {len(frame_info)} entries for {n} frames")
+    entries = []
+    for k in range(n):
+        entry = {"time_s": float(frames.times_s[k]), "nodes": nodes[k].tolist(),
+                 "rms_residual_m": None if rms[k] is None else float(rms[k]),
+                 "max_residual_m": None if peak[k] is None else float(peak[k]),
+                 "method": frames.method}
+        if frame_info is not None:
+            entry.update(_json_safe(frame_info[k]))
+        entries.append(entry)
+    doc = {
         "schema": SHAPES_SCHEMA,
         "units": {"length": "m", "time": "s", "gradients": "1"},
         "source": source,
@@ -360,18 +381,56 @@ def shapes_document(frames: NodalFrames, source: str = "") -> dict:
                  "width_m": None if frames.width_m is None else float(frames.width_m)},
         "coordinate_order": COORDINATE_ORDER,
         "method": frames.method,
-        "frames": [{"time_s": float(frames.times_s[k]), "nodes": nodes[k].tolist(),
-                    "rms_residual_m": None if rms[k] is None else float(rms[k]),
-                    "max_residual_m": None if peak[k] is None else float(peak[k]),
-                    "method": frames.method} for k in range(n)],
+        "frames": entries,
     }
+    if warnings:
+        doc["warnings"] = [str(w) for w in warnings]
+    return doc
 
 
-def write_shapes(path: Path | str, frames: NodalFrames, source: str = "") -> Path:
-    """Write shapes.json (msc.shapes/1) atomically."""
+def _json_safe(info: Mapping) -> dict:
+    """Numbers as floats (numpy scalars included), nested mappings likewise, strings as they are."""
+    out = {}
+    for key, value in info.items():
+        if isinstance(value, Mapping):
+            out[str(key)] = _json_safe(value)
+        elif isinstance(value, (str, bool)) or value is None:
+            out[str(key)] = value
+        else:
+            out[str(key)] = float(value)
+    return out
+
+
+def write_shapes(path: Path | str, frames: NodalFrames, source: str = "", frame_info: Sequence[Mapping] | None = None,
+                 warnings: Sequence[str] = ()) -> Path:
+    """Write shapes.json (msc.shapes/1) atomically (see ``shapes_document`` for the extras)."""
     if not np.all(np.isfinite(frames.q)):
         raise ValueError("refusing to write non-finite nodal coordinates")
-    return atomic_write_text(path, json.dumps(shapes_document(frames, source), indent=1, allow_nan=False) + "\n")
+    doc = shapes_document(frames, source, frame_info, warnings)
+    return atomic_write_text(path, json.dumps(doc, indent=1, allow_nan=False) + "\n")
+
+
+def read_frame_columns(path: Path | str) -> dict[str, np.ndarray]:
+    """The per-frame ``columns`` of a shapes.json (the extra numeric frames.csv columns, e.g. pressure_pa):
+    name -> (n_frames,) values in frame order; {} for files written without them. A column missing in
+    some frames, or a value that is not a finite number, is an InputFileError naming the frame."""
+    path = Path(path)
+    doc = _load_json(path, "shapes")
+    frames = doc.get("frames")
+    if not isinstance(frames, list):
+        raise InputFileError(f"{path}: field frames must be a non-empty list")
+    per_frame = [fr.get("columns") if isinstance(fr, dict) else None for fr in frames]
+    if all(c is None for c in per_frame):
+        return {}
+    names = list(per_frame[0] or {})
+    out = {name: np.empty(len(frames)) for name in names}
+    for k, columns in enumerate(per_frame):
+        if not isinstance(columns, dict) or sorted(columns) != sorted(names):
+            raise InputFileError(f"{path}: field frames[{k}].columns must hold the same names as frames[0] "
+                                 f"({', '.join(names)})")
+        for name in names:
+            out[name][k] = _number(path, columns, name, f"frames[{k}].columns.{name}")
+    return out
 
 
 def read_shapes(path: Path | str) -> NodalFrames:

@@ -2,6 +2,7 @@
 
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ from typer.testing import CliRunner
 from cli.main import app
 from pipeline.ancf import Mesh, position_at
 from pipeline.artifacts import PointCloud
-from pipeline.shapes_io import read_shapes, write_points_csv, write_points_json
+from pipeline.shapes_io import read_frame_columns, read_shapes, write_points_csv, write_points_json
 
 runner = CliRunner(env={"COLUMNS": "200", "TYPER_USE_RICH": "0"})
 L, H = 0.5, 0.2
@@ -21,7 +22,8 @@ def bent_cloud(n=1500):
     mesh = Mesh.straight(8, L, H, 0.015)
     material = np.column_stack([rng.uniform(0, L, n), rng.uniform(-H / 2, H / 2, n)])
     q = mesh.reference[None].repeat(2, 0).copy()
-    q[1, 1::6] -= 0.1 * (mesh.node_x1 / L) ** 2  # bend the centreline down
+    q[1, 1::6] -= 0.1 * (mesh.node_x1 / L) ** 2  # bend the centreline down (y = -0.1 (x1 / L)^2)
+    q[1, 3::6] -= 0.2 * mesh.node_x1 / L ** 2  # with its slope, so that it is a plausible bend
     X = position_at(mesh, q, material[:, 0], material[:, 1])
     return PointCloud([0.0, 0.01], np.repeat([0, 1], n), np.tile(material, (2, 1)), X.reshape(-1, 2)), q
 
@@ -123,6 +125,10 @@ def test_photo_folder_calls_the_imaging_stage(tmp_path, monkeypatch):
         fixed_end: str = "auto"
         color_range: tuple | None = None
         markers: bool = False
+        roi: tuple | None = None
+        exclude: Path | None = None
+        clamp_line: tuple | None = None
+        every_s: float | None = None
 
     @dataclass
     class Extraction:
@@ -130,12 +136,17 @@ def test_photo_folder_calls_the_imaging_stage(tmp_path, monkeypatch):
         length_m: float
         height_m: float
         images: list
+        warnings: tuple = ()
 
-    def extract_folder(folder, options, recorder):
+        def frame_info(self):
+            return [{"image": p.name, "coverage": 0.99, "columns": {"pressure_pa": 1000.0 * k}}
+                    for k, p in enumerate(self.images)]
+
+    def extract_folder(folder, options, recorder, progress=None):
         calls["options"] = options
         if options.scale_px_per_m is None:
             raise ExtractionError(f"{folder}: no scale; give --scale")
-        return Extraction(cloud, L, H, [folder / "a.png", folder / "b.png"])
+        return Extraction(cloud, L, H, [folder / "a.png", folder / "b.png"], ("a warning from the photos",))
 
     def write_overlays(extraction, frames, out_dir):
         out_dir.mkdir()
@@ -151,9 +162,14 @@ def test_photo_folder_calls_the_imaging_stage(tmp_path, monkeypatch):
     out = tmp_path / "shapes.json"
     result = run(folder, "--scale", 2000, "--fixed-end", "left", "--color-range", "35,60,40:85,255,255", "--out", out)
     assert result.exit_code == 0, result.output
-    assert calls["options"].fixed_end == "left" and calls["options"].color_range == ((35, 60, 40), (85, 255, 255))
+    assert calls["options"].fixed_end == "left" and calls["options"].color_range == (((35, 60, 40), (85, 255, 255)),)
     assert (tmp_path / "shapes_overlays").is_dir()
     np.testing.assert_allclose(read_shapes(out).q, q, atol=1e-10)
+    # the photos' warnings and the per-frame extras reach shapes.json (and the frames.csv columns come back)
+    doc = json.loads(out.read_text())
+    assert doc["warnings"][0] == "a warning from the photos" and "warning: a warning from the photos" in result.output
+    assert doc["frames"][1]["image"] == "b.png" and doc["frames"][1]["coverage"] == 0.99
+    np.testing.assert_array_equal(read_frame_columns(out)["pressure_pa"], [0.0, 1000.0])
     out.unlink()
     result = run(folder, "--out", out)
     assert_clean_error(result, 1, folder, out)

@@ -5,8 +5,8 @@ import pytest
 
 from pipeline.ancf import Material, Mesh, assemble_matrix, build_model, position_at
 from pipeline.ancf.shapes import gauss_legendre, shape_functions
-from pipeline.artifacts import PointCloud
-from pipeline.reconstruct import (BodyMesh, ReconstructionError, element_mass_matrix, evaluate_field,
+from pipeline.artifacts import NodalFrames, PointCloud
+from pipeline.reconstruct import (BodyMesh, ReconstructionError, check_shapes, element_mass_matrix, evaluate_field,
                                   exact_mass_rule, reconstruct)
 from pipeline.record import MemoryRecorder
 
@@ -290,3 +290,54 @@ def test_recorder_gets_summary_and_residuals():
     assert summary["method"] == frames.method == "least_squares" and summary["frames"] == 2
     assert len(rec.get("reconstruct/nodes")) == 2
     assert ("stage", "reconstruct", "end") in [(r.kind, r.path, r.data) for r in rec.records]
+
+
+# --- plausibility of fitted shapes (check_shapes) ---------------------------------------------------
+def _arc_frames(bend_rad=1.0, n=8):
+    """A rest frame and a constant-curvature bend (exact arc nodes, unit tangents)."""
+    mesh = Mesh.straight(n, L, H, W)
+    theta = -bend_rad * mesh.node_x1 / L
+    rho = L / bend_rad
+    bent = np.stack([rho * np.sin(-theta), -rho * (1 - np.cos(theta)), np.cos(theta), np.sin(theta),
+                     -np.sin(theta), np.cos(theta)], 1).ravel()
+    q = np.stack([mesh.reference, bent])
+    return NodalFrames([0.0, 0.1], q, n, L, H, W, np.zeros(2), np.full(2, 1e-4))
+
+
+def test_plausible_shapes_pass_the_checks():
+    report = check_shapes(_arc_frames(), "arc")
+    assert report.errors == () and report.warnings == ()
+
+
+@pytest.mark.parametrize("fault, fragment", [
+    ("stretch", "rest frame, node 5: |r_x| = 1.200"),
+    ("thickness", "rest frame, fixed node: |r_y| = 0.800"),
+    ("moving_root", "the fixed node moved by 100 mm"),
+    ("sharp", "a bend too sharp for the body's thickness"),
+    ("residual", "from the fitted shape"),
+])
+def test_implausible_shapes_are_errors_with_the_figure_and_the_limit(fault, fragment):
+    frames = _arc_frames()
+    q = frames.q.copy().reshape(2, -1, 6)
+    rms, peak = frames.rms_residual_m, frames.max_residual_m.copy()
+    if fault == "stretch":
+        q[0, 4, 2:4] *= 1.2
+    elif fault == "thickness":
+        q[0, 0, 4:6] *= 0.8
+    elif fault == "moving_root":
+        q[1, :, 0] += 0.1
+    elif fault == "sharp":
+        q[1] = _arc_frames(bend_rad=4.5 * L / H).q[1].reshape(-1, 6)  # kappa * H / 2 = 2.25
+    else:
+        peak[1] = 0.3 * H
+    report = check_shapes(NodalFrames(frames.times_s, q.reshape(2, -1), 8, L, H, W, rms, peak), "x")
+    assert len(report.errors) >= 1 and any(fragment in e for e in report.errors), report
+    assert all("allowed" in e for e in report.errors)
+
+
+def test_a_slightly_off_fixed_node_is_only_a_warning():
+    frames = _arc_frames()
+    q = frames.q.copy().reshape(2, -1, 6)
+    q[1, :, 0] += 0.15 * H  # the whole frame shifted: suspicious (above 0.10 H), not wrong (0.25 H)
+    report = check_shapes(NodalFrames(frames.times_s, q.reshape(2, -1), 8, L, H, W), "x")
+    assert report.errors == () and len(report.warnings) == 1 and "0.15 H" in report.warnings[0]

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from pipeline.artifacts import NodalFrames, PointCloud
-from pipeline.shapes_io import (InputFileError, read_points, read_shapes, write_points_csv, write_points_json,
-                                write_shapes)
+from pipeline.shapes_io import (InputFileError, read_frame_columns, read_points, read_shapes, write_points_csv,
+                                write_points_json, write_shapes)
 
 
 def sample_cloud(weights=True):
@@ -187,3 +187,24 @@ def test_atomic_writes_keep_the_usual_file_mode(tmp_path):
     finally:
         os.umask(mask)
     assert path.stat().st_mode & 0o777 == 0o644  # as open() would give, not mkstemp's 0o600
+
+
+def test_per_frame_extras_and_warnings_round_trip_and_old_readers_ignore_them(tmp_path):
+    """Photos add the image, its coverage and the frames.csv columns per frame, and warnings; read_shapes
+    reads such a file as before, read_frame_columns returns the columns (and {} for a file without)."""
+    frames = NodalFrames([0.0, 0.5], np.zeros((2, 12)), 1, 0.5, 0.2)
+    info = [{"image": "a.png", "coverage": np.float64(0.99), "columns": {"pressure_pa": np.int64(0), "b_pa": 1.5}},
+            {"image": "b.png", "coverage": 1.0, "columns": {"pressure_pa": 2000.0, "b_pa": 2.5}}]
+    path = write_shapes(tmp_path / "s.json", frames, "imgs", frame_info=info, warnings=["suspicious"])
+    doc = json.loads(path.read_text())
+    assert doc["warnings"] == ["suspicious"] and doc["frames"][0]["coverage"] == 0.99
+    np.testing.assert_array_equal(read_shapes(path).q, frames.q)
+    columns = read_frame_columns(path)
+    np.testing.assert_array_equal(columns["pressure_pa"], [0.0, 2000.0])
+    np.testing.assert_array_equal(columns["b_pa"], [1.5, 2.5])
+    plain = write_shapes(tmp_path / "plain.json", frames)
+    assert read_frame_columns(plain) == {} and "warnings" not in json.loads(plain.read_text())
+    doc["frames"][1]["columns"] = {"pressure_pa": "high", "b_pa": 1.0}
+    path.write_text(json.dumps(doc))
+    with pytest.raises(InputFileError, match=r"frames\[1\].columns.pressure_pa must be a finite number"):
+        read_frame_columns(path)

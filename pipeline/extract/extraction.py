@@ -1,0 +1,553 @@
+"""The imaging stage: photos of one body -> one point cloud in the world frame of the rest photo.
+
+Two passes. The first reads one photo at a time and keeps only what the second needs (centreline,
+thickness, a sample of body pixels, marker dots): segmentation chosen on the rest photo, the body
+mask, the clamp face, the centreline at working resolution, edges refined at full resolution. The
+second orients every centreline from the fixed end, sets the scale and the world frame, and turns
+the sampled pixels into material coordinates, checking that the result is plausible.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..artifacts import PointCloud
+from ..record import NULL_RECORDER, Recorder
+from . import checks, clamp as clamp_face, imaging
+from .centreline import Centreline, EdgeImages, find_centreline
+from .frames import Picture, PhotoSource, crop_box, exclusion_mask
+from .geometry import arc_length, normals, sample_nearest_edge, smoothed_length, to_full_resolution, unit
+from .markers import dot_arcs, find_dots, read_markers
+from .material import body_coverage, material_points, sample_body, x1_map
+from .options import ARUCO_DICTIONARY, ExtractionError, ExtractOptions, Params, validate
+from .profiles import refine_full_resolution
+from .scale import aruco_scale, rest_sagitta
+from .segment import (NoBodyFound, Segmentation, body_mask, check_framing, choose_segmentation, edge_inflation, feature_image,
+                      flatten_interior, linear_image, with_edge_level, with_projection)
+
+#: Interior dips (markers, beads) deeper than this inside the mask are flattened (px, working image):
+#: the blurred edge band of the photo is about 2 px wide.
+INTERIOR_MARGIN_PX = 3
+
+Progress = Callable[[int, str, float], None]
+
+
+@dataclass(frozen=True)
+class FrameGeometry:
+    """What was found in one photo (photo pixel coordinates (u, v), v down; arrays along the centreline).
+
+    centreline_px: (n, 2) from the fixed to the free end, about 1 px apart; arc_px: (n,) arc length;
+    thickness_px: (n,) local thickness; x1_m: (n,) material coordinate of each sample; outline_px:
+    (m, 2) outer contour of the mask; pleated_side: 0 (none), +1 or -1 (side of +x2 or -x2);
+    coverage: share of the body mask the centreline and thickness explain.
+    """
+
+    image: Path
+    centreline_px: NDArray
+    arc_px: NDArray
+    thickness_px: NDArray
+    x1_m: NDArray
+    outline_px: NDArray
+    pleated_side: int = 0
+    coverage: float = 1.0
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class Extraction:
+    """All frames of a folder (or video) as one point cloud, plus the pixel geometry for overlays.
+
+    World (X, Y) in m from pixels (u, v): [X, Y] = axes @ ([u, -v] - origin_math) / px_per_m, with
+    origin_math = [u0, -v0] of the rest frame's fixed-end centreline point. frame_columns: the extra
+    numeric frames.csv columns, one value per frame; coverage: (n_frames,) share of each body mask the
+    centreline explains; warnings: what is suspicious but not wrong (they go into shapes.json).
+    """
+
+    cloud: PointCloud
+    length_m: float
+    height_m: float
+    images: list[Path]
+    times_s: NDArray
+    times_given: bool
+    px_per_m: float
+    origin_px: NDArray  # (2,) (u, v)
+    axes: NDArray  # (2, 2) rows: world x and y directions in math pixel coordinates (u, -v)
+    fixed_end: str
+    feature: str
+    frames: tuple[FrameGeometry, ...] = field(repr=False, default=())
+    labels: tuple[str, ...] = ()
+    coverage: NDArray = field(default_factory=lambda: np.zeros(0))
+    warnings: tuple[str, ...] = ()
+    frame_columns: dict[str, NDArray] = field(default_factory=dict)
+    source: PhotoSource | None = field(repr=False, default=None)
+    clamp_line_px: NDArray | None = None  # (2, 2) photo px, when a clamp face was given or found
+    roi: tuple[int, int, int, int] | None = None
+
+    def to_world(self, px: NDArray) -> NDArray:
+        """Pixel (u, v) (..., 2) -> world (X, Y) in m (..., 2)."""
+        return _to_world(px, self.origin_px, self.axes, self.px_per_m)
+
+    def frame_info(self) -> list[dict]:
+        """Per frame, what shapes.json keeps besides the nodes: the photo, its coverage and the extra
+        frames.csv columns ({name: value})."""
+        info = []
+        for k, label in enumerate(self.labels or [p.name for p in self.images]):
+            entry = {"image": str(label), "coverage": float(self.coverage[k]) if len(self.coverage) else None}
+            if self.frame_columns:
+                entry["columns"] = {name: float(values[k]) for name, values in self.frame_columns.items()}
+            info.append(entry)
+        return info
+
+    def to_px(self, world: NDArray) -> NDArray:
+        """World (X, Y) in m (..., 2) -> pixel (u, v) (..., 2)."""
+        rel = np.asarray(world, float) @ self.axes * self.px_per_m
+        return np.stack([self.origin_px[0] + rel[..., 0], self.origin_px[1] - rel[..., 1]], -1)
+
+    def directions_to_px(self, vectors: NDArray) -> NDArray:
+        """World direction vectors (..., 2) -> pixel displacement per metre (..., 2)."""
+        rel = np.asarray(vectors, float) @ self.axes * self.px_per_m
+        return np.stack([rel[..., 0], -rel[..., 1]], -1)
+
+
+def _to_world(px: NDArray, origin: NDArray, axes: NDArray, px_per_m: float) -> NDArray:
+    px = np.asarray(px, float)
+    rel = np.stack([px[..., 0] - origin[0], origin[1] - px[..., 1]], -1)
+    return rel @ axes.T / px_per_m
+
+
+# --- pass 1: one photo at a time -----------------------------------------------------------------
+@dataclass(frozen=True)
+class _Rig:
+    """What is the same in every photo (camera and clamp fixed), from the rest photo; working px."""
+
+    box: tuple[int, int, int, int]  # (x, y, w, h) of the photo looked at (the ROI)
+    factor: int  # working image = ROI shrunk by this
+    ignore: NDArray | None  # (h, w) bool, --exclude in working px
+    segmentation: Segmentation
+    clamp: clamp_face.ClampLine | None = None
+    beyond_clamp_box: tuple[int, int, int, int] | None = None
+    pleated: int | None = None
+
+    def to_photo(self, points: NDArray) -> NDArray:
+        return to_full_resolution(points, self.factor) + np.array(self.box[:2], float)
+
+    def to_working(self, points: NDArray) -> NDArray:
+        return (np.asarray(points, float) - np.array(self.box[:2], float) + 0.5) / self.factor - 0.5
+
+
+@dataclass(frozen=True)
+class _Found:
+    """One photo's findings, photo px: the centreline (the rest photo's start first), a sample of body
+    pixels (n, 2), marker dot centres (m, 2), the grey level just beyond each end (clamp cue)."""
+
+    picture_label: str
+    path: Path
+    where: str
+    time_s: float
+    line: Centreline
+    body_px: NDArray
+    dots_px: NDArray | None
+    end_darkness: tuple[float, float]
+    coverage: float
+    left_out: tuple[str, ...] = ()
+
+    def reversed(self) -> "_Found":
+        return replace(self, line=self.line.reversed(), end_darkness=self.end_darkness[::-1])
+
+
+def _working_factor(shape: tuple[int, ...], megapixels: float) -> int:
+    """Smallest integer shrink factor that brings an image to at most `megapixels`."""
+    return max(1, int(np.ceil(np.sqrt(shape[0] * shape[1] / (megapixels * 1e6)) - 1e-9)))
+
+
+def _mask_and_features(picture: Picture, work: NDArray, rig: _Rig, params: Params, first: bool):
+    """The feature (h, w), the raw 0/255 mask (before the clamp cut) and the BodyMask of a working image."""
+    seg = rig.segmentation
+    feature, raw = feature_image(seg, work, params.segment)
+    if rig.ignore is not None:
+        feature[rig.ignore] = float(feature.min())
+        raw[rig.ignore] = 0
+    cut = clamp_face.cut_mask(raw, rig.clamp)
+    bm = body_mask(cut, picture.where, params.segment, rig.beyond_clamp_box, find_beyond_clamp=first)
+    return feature, raw, bm
+
+
+def _edge_images(work: NDArray, feature: NDArray, mask: NDArray, rig: _Rig) -> EdgeImages:
+    seg = rig.segmentation
+    level = seg.edge_level
+    feature = clamp_face.cut_feature(flatten_interior(feature, mask, level, seg.body_value, INTERIOR_MARGIN_PX),
+                                     rig.clamp, level)
+    linear = linear_image(seg, work)
+    if linear is not None:
+        if rig.ignore is not None:
+            linear[rig.ignore] = 0.0
+        linear = clamp_face.cut_feature(flatten_interior(linear, mask, 0.5, 1.0, INTERIOR_MARGIN_PX), rig.clamp, 0.5)
+    return EdgeImages(feature, level, imaging.sobel(feature), linear)
+
+
+def _end_darkness(grey: NDArray, line: Centreline) -> tuple[float, float]:
+    """Mean grey level just beyond each end face (a dark clamp is next to the fixed end)."""
+    h = float(np.median(line.thickness))
+    pts = line.points
+
+    def darkness(p, outward):
+        across = np.linspace(-0.4 * h, 0.4 * h, 15)[:, None] * normals(outward[None])[0]
+        probe = p + outward * (0.25 * h + 3) + across
+        return float(np.mean(sample_nearest_edge(grey, probe)))
+
+    return darkness(pts[0], -unit(pts[1] - pts[0])), darkness(pts[-1], unit(pts[-1] - pts[-2]))
+
+
+def _find(picture: Picture, rig: _Rig, options: ExtractOptions, start_near: NDArray | None,
+          recorder: Recorder) -> tuple[_Found, _Rig]:
+    """Pass 1 on one photo; on the rest photo (start_near None) also settles the segmentation's levels,
+    the clamp face and the pleated side in the returned rig."""
+    params = options.params
+    x, y, w, h = rig.box
+    work = imaging.shrink(np.ascontiguousarray(picture.image[y:y + h, x:x + w]), rig.factor)
+    first = start_near is None
+    feature, raw, bm = _mask_and_features(picture, work, rig, params, first)
+    if first:
+        if rig.segmentation.name == "edges":  # the outline's strength band is wider than the edge: shrink
+            level = edge_inflation(work, bm.mask, params.segment)
+            rig = replace(rig, segmentation=replace(rig.segmentation, level=level, edge_level=level,
+                                                    body_value=float(feature.max())))
+            feature, raw, bm = _mask_and_features(picture, work, rig, params, first)
+        if rig.clamp is None:
+            found_clamp = clamp_face.detect(bm.mask, params.clamp, params.centreline)
+            if found_clamp is not None:
+                rig = replace(rig, clamp=found_clamp)
+                feature, raw, bm = _mask_and_features(picture, work, rig, params, first)
+        # the levels from the body alone (the clamp cut off)
+        body_only = clamp_face.cut_feature(feature, rig.clamp, rig.segmentation.level)
+        seg = with_projection(with_edge_level(rig.segmentation, body_only, params.segment), work, bm.mask,
+                              params.segment)
+        rig = replace(rig, segmentation=seg, beyond_clamp_box=bm.beyond_clamp_box)
+    usable = bm.mask.size - (0 if rig.ignore is None else int(rig.ignore.sum()))
+    check_framing(bm.mask, picture.where, params.segment, usable, clamp_hint=rig.clamp is None)
+    images = _edge_images(work, feature, bm.mask, rig)
+    start_w = None if start_near is None else rig.to_working(start_near)
+    line_w = find_centreline(images, bm.mask, picture.where, start_w, rig.pleated, params.centreline, params.profile)
+    if first:
+        rig = replace(rig, pleated=line_w.pleated if line_w.pleated else None)
+        if rig.clamp is not None and not rig.clamp.detected:
+            _check_clamp_crossing(raw, rig, line_w, picture.where, params)
+    body_w = sample_body(bm.mask, options.points_per_frame)
+    covered = body_coverage(body_w, line_w.points, line_w.thickness, line_w.pleated,
+                            params.checks.coverage_tolerance_px)
+    checks.check_coverage(covered, picture.where, params.checks)
+    line = _to_photo_line(line_w, picture, rig, params)
+    dots = None
+    if options.markers:
+        dots = rig.to_photo(find_dots(work, bm.mask))
+    darkness = _end_darkness(imaging.to_grey(work).astype(np.float32), line_w)
+    _log_pass1(recorder, picture, work, bm.mask)
+    return _Found(picture.label, picture.path, picture.where, picture.time_s, line, rig.to_photo(body_w), dots,
+                  darkness, covered.share, bm.left_out), rig
+
+
+def _check_clamp_crossing(raw: NDArray, rig: _Rig, line: Centreline, where: str, params: Params) -> None:
+    """A given clamp line must lie at the mount, not across the body: the body may not continue behind
+    it at its own width."""
+    end = clamp_face.nearest_end(line.points, rig.clamp)
+    thickness = float(np.median(line.thickness))
+    behind = clamp_face.crossing_length(raw, rig.clamp, line.points[end], thickness,
+                                        params.clamp.crossing_width_tolerance)
+    limit = params.clamp.crossing_thicknesses * thickness
+    if behind >= limit:
+        raise ExtractionError(
+            f"{where}: the clamp line crosses the body: the body continues {behind * rig.factor:.0f} px behind it at "
+            f"its own thickness (at most {limit * rig.factor:.0f} px allowed); draw --clamp-line on the clamp "
+            "face where the body leaves the mount")
+
+
+def _to_photo_line(line_w: Centreline, picture: Picture, rig: _Rig, params: Params) -> Centreline:
+    """The working-resolution centreline in photo px; edges (and the centre between them) refined at full
+    resolution when the photo was shrunk."""
+    outline = rig.to_photo(line_w.outline)
+    if rig.factor == 1:
+        return Centreline(rig.to_photo(line_w.points), line_w.thickness, outline, line_w.pleated)
+    x, y, w, h = rig.box
+    roi = picture.image[y:y + h, x:x + w]
+    points, thickness = refine_full_resolution(line_w.points, line_w.thickness, line_w.pleated, rig.factor, roi,
+                                               rig.segmentation.projection, params.profile)
+    return Centreline(points + np.array([x, y], float), thickness, outline, line_w.pleated)
+
+
+def _log_pass1(recorder: Recorder, picture: Picture, work: NDArray, mask: NDArray) -> None:
+    recorder.image("extract/photo", work, frame=picture.index)
+    recorder.image("extract/mask", (mask > 0).astype(np.uint8) * 255, frame=picture.index)
+
+
+def _setup(picture: Picture, options: ExtractOptions) -> tuple[list[_Rig], str]:
+    """Candidate rigs for the rest photo (one per candidate segmentation, best first)."""
+    params = options.params
+    box = crop_box(options.roi, picture.image.shape, picture.where)
+    factor = _working_factor((box[3], box[2]), params.working_megapixels)
+    ignore_full = exclusion_mask(options.exclude, picture.image.shape, box)
+    x, y, w, h = box
+    work = imaging.shrink(np.ascontiguousarray(picture.image[y:y + h, x:x + w]), factor)
+    ignore = None
+    if ignore_full is not None:
+        ignore = imaging.shrink(ignore_full.astype(np.uint8) * 255, factor) > 127
+    candidates = choose_segmentation(work, picture.where, params.segment, options.color_range, ignore)
+    rigs = [_Rig(box, factor, ignore, seg) for seg in candidates]
+    if options.clamp_line is not None:
+        feature, raw = feature_image(candidates[0], work, params.segment)
+        clamp = clamp_face.from_option(options.clamp_line, box[:2], factor,
+                                       imaging.open_close(raw, params.segment.morphology_px), options.fixed_end)
+        rigs = [replace(r, clamp=clamp) for r in rigs]
+    best = max(c.separability for c in candidates)
+    return rigs, (f"{picture.where}: no body stands out from the background (separability {best:.2f}, at least "
+                  f"{params.segment.min_separability} needed, and no closed outline was found); photograph the body "
+                  "against a plain background or give --color-range")
+
+
+def _first_photo(picture: Picture, options: ExtractOptions, recorder: Recorder) -> tuple[_Found, _Rig]:
+    """Pass 1 on the rest photo: the first candidate segmentation whose body passes every check."""
+    rigs, no_body = _setup(picture, options)
+    first_error = None
+    for rig in rigs:
+        try:
+            return _find(picture, rig, options, None, recorder)
+        except NoBodyFound as exc:  # this feature shows no body: try the next one
+            first_error = first_error or exc
+        except ExtractionError:  # a body, but a bad one (two bodies, not followed): say why
+            if first_error is None:
+                raise
+    if rigs[0].segmentation.name == "edges":
+        raise ExtractionError(f"{no_body}; the outline found instead: {first_error}") from None
+    raise first_error  # the preferred feature's reason, whatever the others (the outline last) found
+
+
+# --- pass 2: orientation, scale, world frame, material coordinates --------------------------------
+def _orient(found: list[_Found], rig: _Rig, options: ExtractOptions) -> tuple[list[_Found], str]:
+    """Every centreline from the fixed end; returns the frames and how the fixed end was chosen."""
+    rest = found[0]
+    limits = options.params.checks
+    if options.fixed_end is not None:
+        axis, sign = {"left": (0, 1), "right": (0, -1), "top": (1, 1), "bottom": (1, -1)}[options.fixed_end]
+        a, b = rest.line.points[0], rest.line.points[-1]
+        if sign * (b[axis] - a[axis]) < 0:
+            rest = rest.reversed()
+        how = f"--fixed-end {options.fixed_end}"
+    elif rig.clamp is not None:
+        if clamp_face.nearest_end(rig.to_working(rest.line.points), rig.clamp) == -1:
+            rest = rest.reversed()
+        how = "the end at the clamp line" if not rig.clamp.detected else "the end at the clamp"
+    else:
+        rest, how = _stays_put(rest, found[1:], limits)
+    root = rest.line.points[0]
+    frames = [rest] + [f if np.linalg.norm(f.line.points[0] - root) <= np.linalg.norm(f.line.points[-1] - root)
+                       else f.reversed() for f in found[1:]]
+    if options.fixed_end is not None and len(found) == 1 and rig.clamp is None:
+        darkness = rest.end_darkness
+        if darkness[0] - darkness[1] > limits.clamp_darkness_levels:
+            raise ExtractionError(
+                f"{rest.where}: --fixed-end {options.fixed_end} names the end away from the clamp (the other end is "
+                f"darker by {darkness[0] - darkness[1]:.0f} grey levels, the clamp's side; at most "
+                f"{limits.clamp_darkness_levels:.0f} allowed); give the end at the clamp or auto")
+    return frames, how
+
+
+def _stays_put(rest: _Found, others: list[_Found], limits) -> tuple[_Found, str]:
+    """The rest photo oriented from its fixed end: the end that stays put over the frames; with one frame
+    (or no motion), the end next to the darker surroundings (the clamp)."""
+    a, b = rest.line.points[0], rest.line.points[-1]
+    if others:
+        ends = np.array([[f.line.points[0], f.line.points[-1]] for f in others])  # (k, 2, 2)
+        moved_a = np.median(np.min(np.linalg.norm(ends - a, axis=2), axis=1))
+        moved_b = np.median(np.min(np.linalg.norm(ends - b, axis=2), axis=1))
+        if max(moved_a, moved_b) > 2.0 and min(moved_a, moved_b) < 0.5 * max(moved_a, moved_b):
+            return (rest.reversed() if moved_b < moved_a else rest), "the end that stays put"
+    da, db = rest.end_darkness
+    if abs(da - db) < limits.clamp_darkness_levels:
+        raise ExtractionError(f"{rest.where}: cannot tell which end is fixed (no clamp seen and no end stays put); "
+                              "give --fixed-end left|right|top|bottom or --clamp-line")
+    return (rest.reversed() if db < da else rest), "the end next to the dark clamp"
+
+
+#: The rest thickness profile over its first quarter counts as straight when a line fits it to this share
+#: of the body's thickness; a bulge there (a ballooned side) does not, and a thickness of the body's first
+#: thickness of arc is used instead (over the quarter, H came out 17 % high and every |r_y| 17 % low).
+STRAIGHT_PROFILE_RMS = 0.02
+
+
+def _fixed_end_thickness(arc: NDArray, thickness: NDArray, typical: float) -> float:
+    """H (px): the rest thickness at the fixed end, from a straight line through the first quarter of the
+    profile, its offset taken as a median so a local bump (a clamp shadow, a pleat's end) does not tilt
+    it; over the first thickness of arc only when the quarter is not straight."""
+    first = slice(0, max(8, len(arc) // 4))
+    slope, offset = np.polyfit(arc[first], thickness[first], 1)
+    if np.sqrt(np.mean((thickness[first] - slope * arc[first] - offset) ** 2)) > STRAIGHT_PROFILE_RMS * typical:
+        first = slice(0, max(8, int(np.searchsorted(arc, typical))))
+        slope = np.polyfit(arc[first], thickness[first], 1)[0]
+    return float(np.median(thickness[first] - slope * arc[first]))
+
+
+def _left_out_notes(found: list[_Found]) -> list[str]:
+    """One warning per kind of thing left out of the body masks (the first photo's size, how many photos)."""
+    kinds: dict[str, list[str]] = {}
+    for f in found:
+        for note in f.left_out:
+            kinds.setdefault(note.split(" (")[0].split(" px ")[-1], []).append(note)
+    return [f"left out of the body: {notes[0]}" + (f" and in {len(notes) - 1} more photo(s)" if len(notes) > 1 else "")
+            for notes in kinds.values()]
+
+
+def _end_side(p_fixed: NDArray, p_free: NDArray) -> str:
+    d = p_free - p_fixed
+    if abs(d[0]) >= abs(d[1]):
+        return "left" if d[0] > 0 else "right"
+    return "top" if d[1] > 0 else "bottom"
+
+
+def _scale(rest: _Found, pictures_for_marker, options: ExtractOptions, rest_length_px: float, first_where: str,
+           warnings_out: list[str]) -> float:
+    """px per m from --scale, the ArUco marker or --length; --length against the others."""
+    limits = options.params.checks
+    px_per_m, source = options.scale_px_per_m, f"--scale {options.scale_px_per_m:g}" if options.scale_px_per_m else ""
+    if px_per_m is None and options.marker_size_m is not None:
+        for img in pictures_for_marker():
+            px_per_m = aruco_scale(img, options.marker_size_m)
+            if px_per_m is not None:
+                source = f"the {options.marker_size_m:g} m ArUco marker"
+                break
+        if px_per_m is None:
+            raise ExtractionError(f"{first_where}: no ArUco {ARUCO_DICTIONARY} marker found in any photo; "
+                                  "put one flat in view or give --scale")
+    if px_per_m is None:
+        checks.check_rest_straight(rest_sagitta(rest.line.points), first_where, limits)
+        return rest_length_px / options.length_m
+    if options.length_m is not None:
+        note = checks.length_against_scale(rest_length_px / px_per_m, options.length_m, source, first_where, limits)
+        if note:
+            warnings_out.append(note)
+    return float(px_per_m)
+
+
+def extract_folder(folder: Path, options: ExtractOptions = ExtractOptions(), recorder: Recorder = NULL_RECORDER,
+                   progress: Progress | None = None) -> Extraction:
+    """All photos of a folder (or the frames of a video file) -> one PointCloud in the world frame of the
+    rest (first) photo. `progress(k, label, seconds)` is called after each photo's first pass."""
+    validate(options)
+    # numpy's floating-point warnings would leak to stderr; every result is checked for finiteness instead
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.simplefilter("ignore", np.exceptions.RankWarning)
+        with recorder.stage("extract"):
+            return _extract(Path(folder), options, recorder, progress)
+
+
+def _extract(folder: Path, options: ExtractOptions, recorder: Recorder, progress: Progress | None) -> Extraction:
+    params = options.params
+    source = PhotoSource(folder, options.every_s)
+    if options.scale_px_per_m is None and options.marker_size_m is None and options.length_m is None:
+        raise ExtractionError(f"{folder}: no scale given; give --scale PX_PER_M, --marker-size M "
+                              f"(an ArUco {ARUCO_DICTIONARY} marker in view) or --length L (m, rest length)")
+    found: list[_Found] = []
+    rig = None
+    for picture in source:
+        start = time.perf_counter()
+        if rig is None:
+            f, rig = _first_photo(picture, options, recorder)
+        else:
+            f, _ = _find(picture, rig, options, found[0].line.points[0], recorder)
+        found.append(f)
+        if progress is not None:
+            progress(picture.index, picture.label, time.perf_counter() - start)
+    if not found:
+        raise ExtractionError(f"{folder}: no photo found")
+    frames, how = _orient(found, rig, options)
+    rest = frames[0]
+    warnings_out = _left_out_notes(found)
+    rest_thickness = float(np.median(rest.line.thickness))
+    checks.check_fixed_end_motion(np.array([f.line.points[0] for f in frames]),
+                                  np.array([f.line.points[-1] for f in frames]), [f.where for f in frames], how,
+                                  rest_thickness, None, params.checks)
+    if rig.clamp is not None:
+        clamp_px = rig.to_photo(rig.clamp.points)
+        checks.check_fixed_end_at_clamp(rest.line.points[0], clamp_px, rest_thickness, rest.where, params.checks)
+    rest_arc = arc_length(rest.line.points)
+    rest_length_px = smoothed_length(rest.line.points, 0.5 * rest_thickness)
+    px_per_m = _scale(rest, lambda: (p.image for p in source), options, rest_length_px, rest.where, warnings_out)
+    length_m = float(options.length_m) if options.length_m is not None else float(rest_length_px / px_per_m)
+    # world frame from the rest centreline
+    origin = rest.line.points[0]
+    chord = rest.line.points[-1] - origin
+    d = np.array([chord[0], -chord[1]]) / np.linalg.norm(chord)
+    ey = np.array([-d[1], d[0]])
+    fixed_end = options.fixed_end or _end_side(origin, rest.line.points[-1])
+    if fixed_end in ("left", "right") and ey[1] < 0:
+        ey = -ey  # y up: the picture is seen mirrored when the fixed end is on the right
+    axes = np.stack([d, ey])
+
+    def to_world(px):
+        return _to_world(px, origin, axes, px_per_m)
+
+    height_px = _fixed_end_thickness(rest_arc, rest.line.thickness, rest_thickness)
+    height_m = height_px / px_per_m
+    if not (np.isfinite(height_m) and height_m > 0 and np.isfinite(length_m) and length_m > 0):
+        raise ExtractionError(f"{rest.where}: the rest body's length or thickness could not be measured; check "
+                              "the photo")
+    marker_x1 = read_markers(folder) if options.markers else None
+    if marker_x1 is not None and len(marker_x1) and not (marker_x1[0] > 0 and marker_x1[-1] < length_m):
+        raise ExtractionError(f"{folder / 'markers.csv'}: x1 = {marker_x1[0]:g} .. {marker_x1[-1]:g} must lie "
+                              f"inside the body, 0 < x1 < L = {length_m:g} m (x1 in m from the fixed end)")
+    geometry, material, spatial, weights, frame_index = [], [], [], [], []
+    rest_x1 = rest_arc / rest_arc[-1] * length_m
+    for k, f in enumerate(frames):
+        line = f.line
+        arc = arc_length(line.points)
+        if marker_x1 is not None:
+            s_m = dot_arcs(f.dots_px, line.points, len(marker_x1), f.where)
+            x1_line = np.interp(arc, np.r_[0.0, s_m, arc[-1]], np.r_[0.0, marker_x1, length_m])
+        else:
+            x1_line = x1_map(arc, line.thickness, None if k == 0 else rest_x1, rest.line.thickness, length_m,
+                             options.stretch)
+        mat, spa, wts = material_points(f.body_px, line.points, line.thickness, x1_line, to_world, height_m, length_m)
+        if len(mat) < params.checks.min_points or not (np.isfinite(mat).all() and np.isfinite(spa).all()
+                                                       and np.isfinite(wts).all()):
+            raise ExtractionError(f"{f.where}: only {len(mat)} usable body points found; check the photo")
+        material.append(mat)
+        spatial.append(spa)
+        weights.append(wts)
+        frame_index.append(np.full(len(mat), k))
+        geometry.append(FrameGeometry(f.path, line.points, arc, line.thickness, x1_line, line.outline, line.pleated,
+                                      f.coverage, f.picture_label))
+        _log_pass2(recorder, k, f, line, rig, to_world, x1_line, px_per_m, spa)
+    times = np.array([f.time_s for f in frames], float)
+    if len(times) > 1 and np.any(np.diff(times) <= 0):
+        raise ExtractionError(f"{folder}: frame times must increase (the video's timestamps do not)")
+    cloud = PointCloud(times, np.concatenate(frame_index), np.concatenate(material), np.concatenate(spatial),
+                       np.concatenate(weights), str(folder))
+    for note in warnings_out:
+        recorder.text("extract/warning", note, level="warning")
+    recorder.values("extract/summary", {
+        "folder": str(folder), "frames": len(frames), "points": int(len(cloud.frame)), "px_per_m": px_per_m,
+        "length_m": length_m, "height_m": height_m, "fixed_end": fixed_end, "fixed_end_from": how,
+        "feature": rig.segmentation.name, "times_given": source.times_given, "stretch": options.stretch,
+        "working_factor": rig.factor, "coverage_min": float(min(f.coverage for f in frames)),
+        "warnings": warnings_out})
+    return Extraction(cloud, length_m, height_m, [f.path for f in frames], times, source.times_given,
+                      float(px_per_m), np.asarray(origin, float), axes, fixed_end, rig.segmentation.name,
+                      tuple(geometry), tuple(f.picture_label for f in frames), np.array([f.coverage for f in frames]),
+                      tuple(warnings_out), dict(source.columns), source,
+                      None if rig.clamp is None else rig.to_photo(rig.clamp.points), options.roi)
+
+
+def _log_pass2(recorder, k, f: _Found, line: Centreline, rig: _Rig, to_world, x1_line, px_per_m, spatial) -> None:
+    """Outline and centreline in the pixels of the logged (working-resolution) photo, the rest in m."""
+    recorder.lines("extract/photo/outline", [rig.to_working(line.outline)], frame=k)
+    recorder.lines("extract/photo/centreline", [rig.to_working(line.points)], frame=k)
+    recorder.points("extract/points", spatial, time_s=float(f.time_s), frame=k)
+    recorder.lines("extract/centreline", [to_world(line.points)], time_s=float(f.time_s), frame=k)
+    recorder.values("extract/thickness", {"image": f.picture_label, "x1_m": x1_line.tolist(),
+                                          "thickness_m": (line.thickness / px_per_m).tolist()}, frame=k)

@@ -1,0 +1,212 @@
+"""Every OpenCV call of the pipeline, behind small functions (the only module that imports ``cv2``).
+
+Images are numpy arrays: BGR uint8 (h, w, 3) photos, uint8 0/255 masks, float32 features. Points are
+(n, 2) pixel coordinates (u, v), v down. The rest of the package works with numpy and scipy on what
+these functions return.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+
+# --- files -----------------------------------------------------------------------------------------
+def decode_image(data: NDArray, grey: bool = False) -> NDArray | None:
+    """BGR (or grey) uint8 image from encoded bytes (uint8 array), None if they are no image."""
+    if not data.size:
+        return None
+    return cv2.imdecode(data, cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
+
+
+def encode_image(img: NDArray, suffix: str = ".png") -> bytes | None:
+    """Encoded bytes of an image by file suffix (PNG, JPEG), None if OpenCV cannot encode it."""
+    ok, buf = cv2.imencode(suffix or ".png", np.asarray(img))
+    return buf.tobytes() if ok else None
+
+
+class VideoFrames:
+    """Frames of a video file in stream order, one every ``every_s`` seconds of stream time.
+
+    Iterating yields (frame index in the stream, time in s from the stream, BGR image). The time is
+    the stream's own timestamp of the frame (CAP_PROP_POS_MSEC), or index / fps if the stream has none.
+    """
+
+    def __init__(self, path: Path, every_s: float | None = None):
+        self.path = Path(path)
+        self.every_s = every_s
+        capture = cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG)
+        self.opened = bool(capture.isOpened())
+        self.fps = float(capture.get(cv2.CAP_PROP_FPS)) if self.opened else 0.0
+        self.frame_count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) if self.opened else 0
+        capture.release()
+
+    def __iter__(self) -> Iterator[tuple[int, float, NDArray]]:
+        capture = cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG)
+        half_frame_s = 0.5 / self.fps if self.fps > 0 else 0.0  # a frame this early is on time
+        try:
+            index, next_time_s = 0, 0.0
+            while capture.grab():
+                stamp_ms = capture.get(cv2.CAP_PROP_POS_MSEC)
+                has_stamp = np.isfinite(stamp_ms) and (stamp_ms > 0 or index == 0)
+                time_s = stamp_ms / 1e3 if has_stamp else (index / self.fps if self.fps > 0 else float(index))
+                if self.every_s is None or time_s + half_frame_s >= next_time_s:
+                    ok, img = capture.retrieve()
+                    if ok and img is not None:
+                        yield index, float(time_s), img
+                    if self.every_s is not None:  # the next multiple of every_s after this frame
+                        next_time_s = (np.floor((time_s + half_frame_s) / self.every_s) + 1.0) * self.every_s
+                index += 1
+        finally:
+            capture.release()
+
+
+# --- colour ----------------------------------------------------------------------------------------
+def to_lab(img: NDArray) -> NDArray:
+    """Lab float32 (h, w, 3) of a BGR uint8 image (OpenCV's 8-bit scaling: L, a, b in 0-255)."""
+    return cv2.cvtColor(img, cv2.COLOR_BGR2LAB).astype(np.float32)
+
+
+def to_hsv(img: NDArray) -> NDArray:
+    """HSV uint8 (h, w, 3), OpenCV ranges (h 0-179)."""
+    return cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+
+
+def to_grey(img: NDArray) -> NDArray:
+    return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+
+
+def in_hsv_range(hsv: NDArray, low, high) -> NDArray:
+    """0/255 mask of pixels with low <= hsv <= high in every channel."""
+    return cv2.inRange(hsv, np.asarray(low, np.uint8), np.asarray(high, np.uint8))
+
+
+def project_colour(img: NDArray, projection: NDArray) -> NDArray:
+    """float32 (h, w): projection (1, 4) @ [b, g, r, 1] per pixel."""
+    return cv2.transform(img.astype(np.float32), projection.astype(np.float32))
+
+
+# --- filters ---------------------------------------------------------------------------------------
+def blur(img: NDArray, sigma_px: float) -> NDArray:
+    """Gaussian blur (float images stay float)."""
+    return cv2.GaussianBlur(img, (0, 0), sigma_px)
+
+
+def median_blur(img: NDArray, size: int) -> NDArray:
+    return cv2.medianBlur(img, size)
+
+
+def sobel(feature: NDArray) -> tuple[NDArray, NDArray]:
+    """(d/du, d/dv) of a float32 image, 3x3 Sobel."""
+    return cv2.Sobel(feature, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(feature, cv2.CV_32F, 0, 1, ksize=3)
+
+
+def shrink(img: NDArray, factor: int) -> NDArray:
+    """Area average over factor x factor blocks (exact for a feature linear in coverage)."""
+    if factor == 1:
+        return img
+    h, w = img.shape[:2]
+    return cv2.resize(img, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
+
+
+def resize_to(img: NDArray, width: int, height: int) -> NDArray:
+    """Area-averaged (shrinking) or bilinear (growing) resize to width x height."""
+    grow = width > img.shape[1]
+    return cv2.resize(img, (width, height), interpolation=cv2.INTER_LINEAR if grow else cv2.INTER_AREA)
+
+
+# --- masks -----------------------------------------------------------------------------------------
+def erode(mask: NDArray, size: int) -> NDArray:
+    """Erosion by a size x size square."""
+    return cv2.erode(mask, np.ones((size, size), np.uint8))
+
+
+def dilate(mask: NDArray, size: int) -> NDArray:
+    """Dilation by a size x size square."""
+    return cv2.dilate(mask, np.ones((size, size), np.uint8))
+
+
+def open_close(mask: NDArray, diameter: int) -> NDArray:
+    """Morphological opening then closing with a disc: specks removed, one-pixel gaps bridged."""
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (diameter, diameter))
+    return cv2.morphologyEx(cv2.morphologyEx(mask, cv2.MORPH_OPEN, disc), cv2.MORPH_CLOSE, disc)
+
+
+def close(mask: NDArray, diameter: int) -> NDArray:
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (diameter, diameter))
+    return cv2.morphologyEx(mask, cv2.MORPH_CLOSE, disc)
+
+
+def components(mask: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """8-connected components of a 0/255 mask: labels (h, w) int32 (0 background), areas (n,) and
+    bounding boxes (n, 4) x, y, w, h of components 1..n."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    return labels, stats[1:, cv2.CC_STAT_AREA].astype(np.int64), stats[1:, :4].astype(np.int64)
+
+
+def fill_holes(mask: NDArray) -> NDArray:
+    """The mask with every hole filled (outer contours drawn filled), 0/255."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    return cv2.drawContours(np.zeros_like(mask), contours, -1, 255, -1)
+
+
+def outer_contour(mask: NDArray) -> NDArray:
+    """(m, 2) float pixel points of the longest outer contour of a mask."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return np.zeros((0, 2))
+    return max(contours, key=len).reshape(-1, 2).astype(float)
+
+
+def distance_to_background(mask: NDArray) -> NDArray:
+    """float32 Euclidean distance (px) of every mask pixel to the nearest background pixel."""
+    return cv2.distanceTransform(mask, cv2.DIST_L2, 5)
+
+
+def fill_polygon(shape: tuple[int, int], polygon: NDArray) -> NDArray:
+    """0/255 mask (h, w) of a polygon (n, 2) in pixel coordinates."""
+    out = np.zeros(shape, np.uint8)
+    cv2.fillPoly(out, [np.round(polygon * 16).astype(np.int32)], 255, lineType=cv2.LINE_8, shift=4)
+    return out
+
+
+# --- ArUco -----------------------------------------------------------------------------------------
+def detect_aruco(grey: NDArray, dictionary: str) -> NDArray | None:
+    """Corners (4, 2) of the first marker of an ArUco dictionary found, or None.
+
+    Sensor noise breaks the marker's outline in the adaptive threshold now and then (2 in 12 rendered
+    photos of a 64 px marker); a lightly smoothed copy finds it then.
+    """
+    aruco = cv2.aruco
+    detector = aruco.ArucoDetector(aruco.getPredefinedDictionary(getattr(aruco, dictionary)),
+                                   aruco.DetectorParameters())
+    for candidate in (grey, cv2.GaussianBlur(grey, (0, 0), 1.0), cv2.medianBlur(grey, 3)):
+        corners, ids, _ = detector.detectMarkers(candidate)
+        if ids is not None and len(ids):
+            return corners[0].reshape(4, 2).astype(float)
+    return None
+
+
+# --- drawing (overlays) ----------------------------------------------------------------------------
+def _pt(p: NDArray) -> tuple[int, int]:
+    return int(round(float(p[0]))), int(round(float(p[1])))
+
+
+def draw_polyline(img: NDArray, points: NDArray, bgr, width: int, closed: bool = False) -> None:
+    cv2.polylines(img, [np.round(points).astype(np.int32)], closed, bgr, width, cv2.LINE_AA)
+
+
+def draw_arrow(img: NDArray, start: NDArray, end: NDArray, bgr, width: int) -> None:
+    cv2.arrowedLine(img, _pt(start), _pt(end), bgr, width, cv2.LINE_AA, tipLength=0.2)
+
+
+def draw_dot(img: NDArray, centre: NDArray, radius: int, bgr) -> None:
+    cv2.circle(img, _pt(centre), radius, bgr, -1, cv2.LINE_AA)
+
+
+def draw_text(img: NDArray, text: str, origin: tuple[int, int], scale: float, bgr, width: int) -> None:
+    cv2.putText(img, text, origin, cv2.FONT_HERSHEY_SIMPLEX, scale, bgr, width, cv2.LINE_AA)
