@@ -143,14 +143,34 @@ def control(
         ("max |Q_ca| position dofs (N)", s["max_actuation_position_dof_n"]),
         ("max |Q_ca| gradient dofs (N m)", s["max_actuation_gradient_dof_n_m"]),
     ]
+    if s.get("keyframe_times_source"):
+        rows.append(("keyframe times from", s["keyframe_times_source"]))
+    if s.get("reference", "").startswith("stress-free"):
+        rows.append(("reference", s["reference"]))
     if "max_pressure_pa" in s:
         rows += [
+            ("pressure method", s.get("pressure_method")),
             ("max pressure (Pa)", s["max_pressure_pa"]),
             ("share the pressure leaves unexplained", s.get("pressure_residual")),
             ("pressure-only tracking error (m)", s.get("pressure_tracking_error_m")),
+            ("pressure-only keyframe error (m)", s.get("keyframe_error_m")),
         ]
     rows += [(f"time {k} (s)", v) for k, v in s["stage_seconds"].items()]
     width = max(len(k) for k, _ in rows)
     typer.echo(f"msc control {plan_path} -> {out}")
     for k, v in rows:
         typer.echo(f"  {k:<{width}}  {_fmt(v)}")
+    fits = s.get("keyframe_fit") or []
+    if fits:
+        typer.echo("  keyframe fit (pressure in kPa, +- one standard deviation; misfit of the body driven by it):")
+        for f in fits:
+            pressures = ", ".join(
+                f"{p / 1e3:.2f}" + (f" +- {sd / 1e3:.2f}" if sd == sd else "")
+                for p, sd in zip(f["pressures_pa"], f.get("pressure_std_pa", [float("nan")] * len(f["pressures_pa"]))))
+            verdict = "" if f["reachable"] else f"  NOT REACHABLE: {f['note']}"
+            typer.echo(f"    frame {f['frame']:>3}  t = {f['time_s']:.4g} s  p = [{pressures}]  "
+                       f"misfit {f['rms_mm']:.3g} mm RMS, {f['max_mm']:.3g} mm max{verdict}")
+    if s.get("forward_message"):
+        typer.echo(f"warning: {s['forward_message']}", err=True)
+    for k in s.get("unreachable_keyframes") or []:
+        typer.echo(f"warning: keyframe {k} is not reachable by the chambers (see summary.json keyframe_fit)", err=True)

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The scripted lab workflow on the bundled photos: photos -> shapes.json -> plan -> pressure schedule.
+# The scripted lab workflow on the bundled photos: photos -> shapes.json -> plan -> pressure schedule,
+# then the recovered pressure against the known one that made the photos.
 #   bash examples/demo.sh [RUN_DIR]      (default RUN_DIR: runs/demo)
 # Exit codes are those of the msc commands: 0 ok, 1 bad input, 2 usage, 3 numerical failure.
 set -euo pipefail
@@ -8,10 +9,12 @@ run="${1:-runs/demo}"
 if [ -n "${MSC:-}" ]; then msc="$MSC"                      # an explicit msc executable
 elif [ -x "$here/.venv/bin/msc" ]; then msc="$here/.venv/bin/msc"   # the README's install
 else msc="$(command -v msc)" || { echo "demo.sh: no msc command found; install msc (see README) or set MSC" >&2; exit 1; }; fi
-photos="$here/sample_images/pneunet"
+photos="$here/sample_images/pneunet_ramp"   # rendered from a known pressure history (pressure_truth.json)
 
 mkdir -p "$run"
-"$msc" reconstruct "$photos" --length 0.112 --elements 8 --out "$run/shapes.json"
+"$msc" reconstruct "$photos" --length 0.112 --elements 16 --out "$run/shapes.json"
 cp "$photos/plan.yaml" "$run/plan.yaml"
 "$msc" control "$run/plan.yaml" --out "$run" --figures png
+python="$(dirname "$msc")/python"; [ -x "$python" ] || python=python3
+"$python" "$here/examples/check_truth.py" "$run" "$photos/pressure_truth.json"
 echo "pressure schedule: $run/pressure.csv (time_s, pressure in Pa); logs: $run/run.rrd, $run/run.mcap"

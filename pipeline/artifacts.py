@@ -66,6 +66,8 @@ class NodalFrames:
     times_s: (n_frames,) s; q: (n_frames, n_dof) with node dofs [x, y, r_x1, r_x2, r_y1, r_y2];
     rms_residual_m, max_residual_m: (n_frames,) distance between the fitted field and the points.
     n_elements/length_m/height_m/width_m describe the mesh (width may be None when unknown).
+    gravity_direction: (2,) unit vector of "down" in the shapes' world frame (from photos: the image's
+    downward direction, for a level camera), or None when unknown (then down is -y).
     """
 
     times_s: NDArray
@@ -77,8 +79,15 @@ class NodalFrames:
     rms_residual_m: NDArray | None = None
     max_residual_m: NDArray | None = None
     method: str = ""  # which projection produced q ("least_squares" or "mass_matrix")
+    gravity_direction: NDArray | None = None
 
     def __post_init__(self) -> None:
+        if self.gravity_direction is not None:
+            g = np.asarray(self.gravity_direction, dtype=float).reshape(2)
+            norm = float(np.linalg.norm(g))
+            if not np.isfinite(norm) or norm == 0.0:
+                raise ValueError(f"gravity_direction must be a non-zero 2-vector, got {g.tolist()}")
+            object.__setattr__(self, "gravity_direction", _frozen(g / norm))
         q = _frozen(self.q)
         if q.ndim != 2 or q.shape[1] != 6 * (self.n_elements + 1):
             raise ValueError(f"q must be (n_frames, {6 * (self.n_elements + 1)}), got {q.shape}")
@@ -114,12 +123,31 @@ class ActuationForces:
 
 
 @dataclass(frozen=True)
+class Keyframes:
+    """The photographed shapes a keyframe motion passes through.
+
+    times_s: (n_k,) s from the start of the motion; q: (n_k, n_dof) nodal coordinates; frames: (n_k,)
+    indices of the frames in the shapes file; time_source: how the times were chosen (for the summary).
+    """
+
+    times_s: NDArray
+    q: NDArray
+    frames: NDArray
+    time_source: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "times_s", _frozen(self.times_s).reshape(-1))
+        object.__setattr__(self, "q", _frozen(self.q).reshape(len(self.times_s), -1))
+        object.__setattr__(self, "frames", _frozen(self.frames, int).reshape(-1))
+
+
+@dataclass(frozen=True)
 class Constraints:
     """Coordinate-driving constraints q[dofs] = f(t).
 
     dofs: (n_c,) global dof indices (0-based); labels: one name per constraint ('node2.x', ...);
     duration_s: T; initial_q: (n_dof,) the consistent initial configuration (reference with the
-    constrained dofs at f(0)).
+    constrained dofs at f(0)); keyframes: the photographed targets when the motion is a keyframe one.
     """
 
     dofs: NDArray
@@ -128,6 +156,7 @@ class Constraints:
     initial_q: NDArray = field(repr=False)
     law: object = field(repr=False)
     description: str = ""
+    keyframes: Keyframes | None = field(default=None, repr=False)  # the targets of a keyframe motion
 
     @property
     def n_constraints(self) -> int:

@@ -65,6 +65,14 @@ class BodySpec(_Section):
 class ShapesReference(_Section):
     shapes: str  # a shapes.json, relative to the plan file
     frame: int = Field(0, ge=0)
+    # the rest photo shows the body sagging under its own weight (a clamped body photographed with
+    # gravity in the photo plane): msc computes the stress-free geometry that sags into the photo.
+    # Default: true when body.gravity is on; set false if the photo shows the unloaded body (e.g. it
+    # lay on a table, or was photographed before clamping).
+    sagged_by_gravity: bool | None = None
+    # the stress-free cross-section: the plan's (height_m or taper, default: the photo's thickness
+    # reading is noisier than a caliper, and bending stiffness goes as its cube) or the photo's
+    thickness: Literal["plan", "photo"] = "plan"
 
 
 class SupportsSpec(_Section):
@@ -86,14 +94,16 @@ class QuarterCircleSpec(_Section):
 class KeyframesSpec(_Section):
     shapes: str  # a shapes.json (NodalFrames), relative to the plan file
     frames: list[int] | Literal["all"] = "all"
-    times_s: list[float] | None = None  # default: evenly spaced over [0, duration_s]
+    # default: the photos' own times (shapes.json, from frames.csv), shifted to start at 0 and scaled
+    # to motion.duration_s when that is given; photos without times are spread evenly over duration_s
+    times_s: list[float] | None = None
     # polar: spline lengths and angles of chords and gradients (no spurious shortening of a rotating
     # body between keyframes); cartesian: spline the nodal coordinates component-wise
     interpolation: Literal["polar", "cartesian"] = "polar"
 
 
 class MotionSpec(_Section):
-    duration_s: PositiveFloat
+    duration_s: PositiveFloat | None = None  # required for quarter_circle; keyframes: see KeyframesSpec.times_s
     quarter_circle: QuarterCircleSpec | None = None
     keyframes: KeyframesSpec | None = None
     profile: Literal["paper_quadratic", "minimum_jerk", "cubic"] = "paper_quadratic"
@@ -102,6 +112,8 @@ class MotionSpec(_Section):
     def _one_law(self) -> "MotionSpec":
         if (self.quarter_circle is None) == (self.keyframes is None):
             raise ValueError("give exactly one of quarter_circle or keyframes")
+        if self.quarter_circle is not None and self.duration_s is None:
+            raise ValueError("the quarter_circle motion needs duration_s (s)")
         return self
 
 
@@ -156,7 +168,29 @@ class PressurePointSpec(_Section):
     patch_length_m: float | None = None
 
 
+class FitSpec(_Section):
+    """pressure.method fit: the pressures solved as the unknowns with the model in the loop."""
+
+    # what the photos are compared with: the node positions (default) or the reconstructed point
+    # cloud itself (its least-squares metric, stored per frame in shapes.json)
+    fit_to: Literal["positions", "points"] = "positions"
+    # weight of the gradient residuals (r_x, r_y times the element length, m) against the positions
+    gradient_weight: float = Field(0.0, ge=0.0)
+    # the dynamic fit: a schedule p(t) whose pressure-only simulation passes through the keyframes at
+    # their times (false: the quasi-static fit alone, for photos taken at rest)
+    dynamic: bool = True
+    knots_per_interval: PositiveInt = 3  # cubic B-spline pieces of p(t) between two keyframes
+    smoothness: float = Field(1e-3, ge=0.0)  # weight of the curvature penalty of p(t)
+    max_iterations: PositiveInt = 40
+    # a keyframe whose best residual RMS is above this (default 1 % of L) is reported unreachable
+    reachable_tolerance_m: PositiveFloat | None = None
+
+
 class PressureSection(_Section):
+    # fit (default for keyframe motions): pressures that make the model pass through the photographed
+    # shapes; project (default for the paper's quarter circle): the paper's Eq. 26-31 least squares
+    method: Literal["fit", "project"] | None = None
+    fit: FitSpec = FitSpec()
     mode: Literal["shared", "per_line", "space_dependent"] = "shared"
     chambers: list[ChamberSpec] = []
     points: list[PressurePointSpec] = []
@@ -183,6 +217,23 @@ class Plan(_Section):
     pressure: PressureSection | None = None
     #: folder of the plan file: relative paths (shapes.json) are resolved against it. Not a YAML field.
     base_dir: str = "."
+
+    @property
+    def pressure_method(self) -> str | None:
+        """The pressure method in effect: the plan's, or fit for keyframe motions and project otherwise."""
+        if self.pressure is None:
+            return None
+        if self.pressure.method is not None:
+            return self.pressure.method
+        return "fit" if self.motion.keyframes is not None and self.pressure.mode != "space_dependent" else "project"
+
+    @property
+    def sagged_reference(self) -> bool:
+        """Whether the stress-free reference must be computed from a rest photo taken under gravity."""
+        if not isinstance(self.reference, ShapesReference):
+            return False
+        flag = self.reference.sagged_by_gravity
+        return bool(self.body.gravity if flag is None else flag and self.body.gravity)
 
     @property
     def reference_kind(self) -> str:
@@ -285,16 +336,26 @@ def _semantic_problems(plan: Plan) -> list[tuple[tuple, str]]:
     if qc is not None and qc.gradients == "keep_taper" and plan.reference_kind == "straight":
         pass  # keep_taper on a straight beam is Eq. 33: allowed
     kf = plan.motion.keyframes
+    duration = plan.motion.duration_s
     if kf is not None and kf.times_s is not None:
         t = kf.times_s
         if any(b <= a for a, b in zip(t, t[1:])):
             problems.append((("motion", "keyframes", "times_s"), "keyframe times must increase strictly"))
-        elif abs(t[0]) > 1e-12 or abs(t[-1] - plan.motion.duration_s) > 1e-9:
+        elif abs(t[0]) > 1e-12 or (duration is not None and abs(t[-1] - duration) > 1e-9):
             problems.append((("motion", "keyframes", "times_s"), "keyframe times must run from 0 to motion.duration_s"))
-    if plan.output.sample_interval_s > plan.motion.duration_s:
-        problems.append((("output", "sample_interval_s"), "the sample interval is longer than the motion"))
-    if plan.solver.time_step_s > plan.motion.duration_s:
-        problems.append((("solver", "time_step_s"), "the time step is longer than the motion"))
+        duration = t[-1] if duration is None else duration
+    if duration is not None:  # otherwise the photo times decide, checked when the shapes are read
+        if plan.output.sample_interval_s > duration:
+            problems.append((("output", "sample_interval_s"), "the sample interval is longer than the motion"))
+        if plan.solver.time_step_s > duration:
+            problems.append((("solver", "time_step_s"), "the time step is longer than the motion"))
+    pr = plan.pressure
+    if pr is not None and pr.method == "fit" and pr.mode == "space_dependent":
+        problems.append((("pressure", "method"), "method fit solves for chamber pressures: use mode shared or "
+                         "per_line, or method project for space-dependent face pressures"))
+    if pr is not None and pr.method == "fit" and kf is None:
+        problems.append((("pressure", "method"), "method fit fits the pressure to photographed keyframes: "
+                         "the motion needs keyframes (or use method project)"))
     return problems
 
 

@@ -21,6 +21,8 @@ import numpy as np
 
 from . import atomic
 from .ancf import Material, body_outline, build_model
+from .errors import ConvergenceError
+from .integrate.static import stress_free_reference
 from .artifacts import ActuationForces
 from .dynamics import (
     InverseOptions,
@@ -107,22 +109,33 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
     with stage("model"):
         mesh = build_mesh(plan)
         material = Material(**plan.body.material.model_dump())
-        model = build_model(mesh, material, gravity_m_s2=(0.0, -9.81) if plan.body.gravity else (0.0, 0.0))
+        gravity = (0.0, -9.81) if plan.body.gravity else (0.0, 0.0)
         supports = support_dofs_of(plan)
+        reference_note = "the rest geometry as given"
+        if plan.sagged_reference:  # the rest photo sags under gravity: solve for the stress-free shape
+            photo = mesh.reference
+            mesh, iterations, misfit = stress_free_reference(mesh, material, gravity, supports, photo)
+            sag = float(np.abs((photo - mesh.reference).reshape(-1, 6)[:, :2]).max())
+            reference_note = (f"stress-free shape computed from the rest photo taken under gravity: it sags "
+                              f"{1e3 * sag:.3g} mm into the photo ({iterations} iterations, misfit {misfit:.2g} m)")
+        model = build_model(mesh, material, gravity_m_s2=gravity)
         recorder.values("model/settings", {
             "n_elements": mesh.n_elements, "n_dof": mesh.n_dof, "length_m": mesh.length_m,
             "height_m": mesh.height_m, "width_m": mesh.width_m, "law": material.law,
-            "poisson_split": material.poisson_split, "gravity": plan.body.gravity,
+            "poisson_split": material.poisson_split, "gravity": plan.body.gravity, "reference": reference_note,
         })
         recorder.lines("model/reference_outline", [body_outline(mesh, mesh.reference)], time_s=0.0)
-    T = float(plan.motion.duration_s)
-    times = sample_times(T, plan.output.sample_interval_s)
     options = InverseOptions(time_step_s=plan.solver.time_step_s, rho_inf=plan.solver.rho_inf,
                              newton_tolerance=plan.solver.newton_tolerance)
 
     # --- trajectory ------------------------------------------------------------------------------
     with stage("trajectory"):
         constraints = build_constraints(plan, mesh)
+        T = float(constraints.duration_s)
+        if plan.output.sample_interval_s > T or plan.solver.time_step_s > T:
+            raise ValueError(f"the motion lasts {T:g} s ({constraints.description}), shorter than "
+                             "output.sample_interval_s or solver.time_step_s; shorten them")
+        times = sample_times(T, plan.output.sample_interval_s)
         f = constraints.evaluate(times)[0]
         recorder.series("trajectory/constraints", times, f, list(constraints.labels))
         recorder.text("trajectory/description", constraints.description)
@@ -136,6 +149,7 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
 
     # --- forward ---------------------------------------------------------------------------------
     tracking = None
+    forward_message = ""
     if plan.solver.forward_check:
         with stage("forward"):
             f_opts = InverseOptions(
@@ -150,11 +164,19 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
             k = np.searchsorted(times, grid - 1e-12 * T).clip(0, len(times) - 1)
             on_samples = np.all(np.abs(times[k] - grid) <= 1e-12 * T)
             source = actuation if on_samples else inverse_dynamics(model, constraints, supports, grid, options)
-            tracking = forward_check(model, source, supports, f_opts, recorder, fraction("forward", T))
-            recorder.series("forward/tracking_error_m", tracking.times_s, tracking.position_error_m,
-                            [f"node{n + 1}" for n in range(mesh.n_nodes)])
-            recorder.series("forward/gradient_error", tracking.times_s, tracking.gradient_error,
-                            [f"node{n + 1}" for n in range(mesh.n_nodes)])
+            try:
+                tracking = forward_check(model, source, supports, f_opts, recorder, fraction("forward", T))
+            except ConvergenceError as exc:
+                # an open-loop check of a plan whose prescribed shapes fight the body (noisy photographed
+                # stretch or thickness) can diverge: that is a finding about the plan, not a failed run
+                forward_message = (f"the forward check with the generalized forces diverged: {exc}. The open-loop "
+                                   "actuation forces do not hold this motion (see docs/control.md)")
+                recorder.text("forward/check", forward_message, level="warning")
+            else:
+                recorder.series("forward/tracking_error_m", tracking.times_s, tracking.position_error_m,
+                                [f"node{n + 1}" for n in range(mesh.n_nodes)])
+                recorder.series("forward/gradient_error", tracking.times_s, tracking.gradient_error,
+                                [f"node{n + 1}" for n in range(mesh.n_nodes)])
 
     summary: dict[str, Any] = {
         "plan": plan.motion.model_dump(mode="json"),
@@ -166,6 +188,8 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
         "n_samples": int(len(times)),
         "sample_interval_s": float(times[1] - times[0]),
         "duration_s": T,
+        "reference": reference_note,
+        "keyframe_times_source": None if constraints.keyframes is None else constraints.keyframes.time_source,
         "constitutive_law": material.law,
         "poisson_split": material.poisson_split,
         "gravity": plan.body.gravity,
@@ -175,6 +199,7 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
         "max_tracking_error_m": None if tracking is None else tracking.max_tracking_error_m,
         "max_gradient_error": None if tracking is None else tracking.max_gradient_error,
         "max_tracking_error_rel_length": None if tracking is None else tracking.max_tracking_error_m / mesh.length_m,
+        "forward_message": forward_message,
         "max_actuation_position_dof_n": float(np.abs(actuation.actuation.reshape(len(times), -1, 6)[..., :2]).max()),
         "max_actuation_gradient_dof_n_m": float(np.abs(actuation.actuation.reshape(len(times), -1, 6)[..., 2:]).max()),
         "units": UNITS,
@@ -189,6 +214,7 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
             pressure = pressure_stage(
                 model, supports, actuation, plan.pressure, recorder, inner_progress,
                 forward_dt_s=plan.solver.forward_time_step_s or plan.solver.time_step_s, rho_inf=plan.solver.rho_inf,
+                method=plan.pressure_method, keyframes=constraints.keyframes,
             )
             summary.update(write_pressure_outputs(pressure, out_dir, figures=figures))
             extras["pressure"] = pressure

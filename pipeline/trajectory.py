@@ -23,7 +23,7 @@ minimum_jerk 10 tau^3 - 15 tau^4 + 6 tau^5 (rest to rest, zero end accelerations
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -31,8 +31,8 @@ from numpy.typing import NDArray
 from scipy.interpolate import make_interp_spline
 
 from .ancf import Mesh, node_dofs
-from .artifacts import Constraints, NodalFrames
-from .plan import Plan
+from .artifacts import Constraints, Keyframes, NodalFrames
+from .plan import Plan, ShapesReference
 
 
 # --- time profiles --------------------------------------------------------------------------------
@@ -233,15 +233,39 @@ def load_nodal_frames(path: str | Path) -> NodalFrames:
         raise ValueError(f"{path} is not a shapes file (times_s, q, n_elements, length_m, height_m): {exc}") from None
 
 
+def keyframe_times(plan: Plan, frames: NodalFrames, idx: list[int]) -> tuple[NDArray, str]:
+    """The times (n_k,) of the keyframes, s from the start, and a sentence on where they came from.
+
+    motion.keyframes.times_s if given; else the photos' own times (shapes.json, from frames.csv),
+    shifted to start at 0 and scaled so that the last is motion.duration_s when that is given.
+    """
+    kf = plan.motion.keyframes
+    duration = plan.motion.duration_s
+    if kf.times_s is not None:
+        times = np.asarray(kf.times_s, float)
+        if len(times) != len(idx):
+            raise ValueError(f"motion.keyframes.times_s has {len(times)} times for {len(idx)} frames")
+        return times, "motion.keyframes.times_s of the plan"
+    photo = np.asarray(frames.times_s, float)[idx]
+    photo = photo - photo[0]
+    if np.any(np.diff(photo) <= 0):
+        raise ValueError(f"the keyframes' photo times {photo.tolist()} s do not increase; list the photos in "
+                         "time order in frames.csv, or give motion.keyframes.times_s")
+    if duration is None:
+        return photo, "the photos' times (frames.csv)"
+    return photo * (float(duration) / photo[-1]), f"the photos' times scaled to motion.duration_s = {duration:g} s"
+
+
 def build_constraints(plan: Plan, mesh: Mesh, keyframes: NodalFrames | None = None) -> Constraints:
     """The rheonomic constraints a plan names, on a mesh (built from plan.body and plan.reference)."""
     supports = support_dofs_of(plan)
     dofs = constrained_dofs(plan, mesh, supports)
     labels = tuple(f"node{d // 6 + 1}.{COMPONENT_NAMES[d % 6]}" for d in dofs)
-    T = float(plan.motion.duration_s)
     qc = plan.motion.quarter_circle
     initial = np.array(mesh.reference, dtype=float)
+    targets = None
     if qc is not None:
+        T = float(plan.motion.duration_s)
         final = quarter_circle_targets(mesh, qc.radius_m, qc.gradients)
         law = _BlendLaw(initial[dofs].copy(), (final - initial)[dofs], plan.motion.profile, T)
         text = f"quarter circle R = {qc.radius_m} m, gradients {qc.gradients}, profile {plan.motion.profile}"
@@ -259,20 +283,42 @@ def build_constraints(plan: Plan, mesh: Mesh, keyframes: NodalFrames | None = No
             raise ValueError(f"keyframe index out of range: the shapes file has {len(keyframes.times_s)} frames")
         if len(idx) < 2:
             raise ValueError("keyframes need at least two frames")
-        times = np.linspace(0.0, T, len(idx)) if kf.times_s is None else np.asarray(kf.times_s, float)
-        if len(times) != len(idx):
-            raise ValueError(f"motion.keyframes.times_s has {len(times)} times for {len(idx)} frames")
+        times, source = keyframe_times(plan, keyframes, idx)
+        key_q = keyframes.q[idx]
+        if isinstance(plan.reference, ShapesReference) and plan.reference.thickness == "plan":
+            key_q = plan_thickness(plan, key_q, plan.resolve(kf.shapes))
         if np.any(np.diff(times) <= 0.0):
             raise ValueError("motion.keyframes.times_s must increase")
+        T = float(times[-1])
         if kf.interpolation == "polar":
-            law = _PolarKeyframeLaw.build(times, keyframes.q[idx], dofs, T)
+            law = _PolarKeyframeLaw.build(times, key_q, dofs, T)
         else:
-            law = _SplineLaw(_rest_to_rest_spline(times, keyframes.q[idx][:, dofs]), T)
-        text = f"{len(idx)} keyframes, quintic spline ({kf.interpolation}), rest to rest"
+            law = _SplineLaw(_rest_to_rest_spline(times, key_q[:, dofs]), T)
+        text = f"{len(idx)} keyframes at {source}, quintic spline ({kf.interpolation}), rest to rest"
+        targets = Keyframes(times, key_q, np.asarray(idx), source)
     initial[dofs] = law(np.array([0.0]))[0][0]
     initial.setflags(write=False)
     dofs.setflags(write=False)
-    return Constraints(dofs=dofs, labels=labels, duration_s=T, initial_q=initial, law=law, description=text)
+    return Constraints(dofs=dofs, labels=labels, duration_s=T, initial_q=initial, law=law, description=text,
+                       keyframes=targets)
+
+
+def plan_thickness(plan: Plan, q: NDArray, source) -> NDArray:
+    """Photographed coordinates (n, n_dof) with every r_y rescaled to the plan's cross-section: its
+    direction from the photo, its length h(x1) / H (height_m, or the taper). The photo's thickness
+    reading is noisier than the plan's number, and a body prescribed thinner or thicker than its
+    reference is squeezed through its stiffest direction (reference.thickness: plan)."""
+    b = plan.body
+    out = np.array(q, dtype=float)
+    nodes = out.reshape(len(out), -1, 6)
+    x1 = np.linspace(0.0, b.length_m, nodes.shape[1])
+    h = (np.full_like(x1, b.root_height_m) if b.taper is None else
+         b.taper.root_height_m + (b.taper.tip_height_m - b.taper.root_height_m) * x1 / b.length_m)
+    norm = np.linalg.norm(nodes[..., 4:6], axis=-1)
+    if np.any(norm <= 0.0):
+        raise ValueError(f"{source}: a node has no thickness (r_y = 0); re-run msc reconstruct")
+    nodes[..., 4:6] *= (h[None, :] / b.root_height_m / norm)[..., None]
+    return out
 
 
 def build_mesh(plan: Plan) -> Mesh:
@@ -286,7 +332,10 @@ def build_mesh(plan: Plan) -> Mesh:
             raise ValueError(f"reference.frame {k} is out of range: the shapes file has {len(frames.times_s)} frames")
         if frames.n_elements != b.elements:
             raise ValueError(f"the reference shapes have {frames.n_elements} elements, body.elements is {b.elements}")
-        return Mesh(b.elements, b.length_m, b.root_height_m, b.width_m, frames.q[k])
+        q = np.array(frames.q[k], dtype=float)
+        if plan.reference.thickness == "plan":
+            q = plan_thickness(plan, q[None], plan.resolve(plan.reference.shapes))[0]
+        return Mesh(b.elements, b.length_m, b.root_height_m, b.width_m, q)
     if kind == "tapered":
         return Mesh.tapered(b.elements, b.length_m, b.taper.root_height_m, b.taper.tip_height_m, b.width_m)
     return Mesh.straight(b.elements, b.length_m, b.root_height_m, b.width_m)

@@ -1,6 +1,8 @@
 """Render photo-like images of a clamped soft beam with known ANCF ground truth.
 
-Usage: ``python sample_images/render.py`` (writes the sample sets next to this script).
+Usage: ``python sample_images/render.py [classic | pressure | all]`` (writes the sample sets next to
+this script; ``classic``, the default, renders the first four sets below, ``pressure`` the three
+pressure-driven ones).
 
 This is a data-generation script, not a pipeline stage: it uses numpy, the ANCF field of
 ``pipeline.ancf`` (r = S(x) e, so the drawn body is exactly the ground-truth field) and OpenCV only
@@ -16,6 +18,21 @@ Sets (each folder holds frame images, ``frames.csv`` (image,time), ``ground_trut
 - ``pneunet``: a PneuNet-sized actuator (L = 0.112 m, H = 0.015 m) with chambers sticking out on one
   side, at rest and bent to constant-curvature arcs of 30, 60, 90 and 120 degrees (PNG).
 
+Pressure-driven sets, photos of msc's own forward model under known chamber pressures (for fitting
+the pressure as the unknown). The demo body of ``pneunet/plan.yaml`` (L = 0.112 m, H = 0.0153 m,
+w = 0.015 m, 8 chambers in the +x2 half, gravity, stress-free straight, clamped horizontal) is
+simulated on 16 elements; ``ground_truth.json`` holds the 8-element nodes (the 16-element field at
+x1 = k L/8) and the 16-element coordinates under ``fine_mesh``; ``pressure_truth.json``
+(``msc.pressure_truth/1``) the pressures, the functions, the material, chambers and mesh; ``plan.yaml``
+the plan to fit them with (PNG, 640x480 at 3500 px/m like ``pneunet``):
+
+- ``pneunet_dynamic``: from rest in the gravity sag, one shared line, p(t) = P minimum_jerk(t / 70 ms),
+  then a linear fall to 0.8 P at 100 ms (P = 280 kPa); photos at t = 0, 25, 50, 75, 100 ms.
+- ``pneunet_two_groups``: two lines, ``base`` (the 4 chambers nearest the clamp) rising first to
+  280 kPa and falling back to 60 %, ``tip`` rising later to 160 kPa; the same photo times.
+- ``pneunet_static``: static equilibria at 0, 50, ..., 350 kPa, one photo a second (``frames.csv``
+  has a ``pressure_pa`` column).
+
 Every image has a lighting gradient and vignette, a soft shadow, a dark clamp with its mount at the
 fixed (left) end, Gaussian blur, sensor noise and, for the JPEG sets, compression artefacts.
 """
@@ -25,13 +42,18 @@ from __future__ import annotations
 import json
 import os
 import sys
+import textwrap
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from pipeline.ancf import Mesh, position_at  # noqa: E402
+from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, position_at  # noqa: E402
+from pipeline.ancf.shapes import shape_functions, shape_gradients  # noqa: E402
+from pipeline.integrate import GeneralizedAlpha, Loads, integrate, solve_static  # noqa: E402
+from pipeline.pressure import build_layout  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 SUPERSAMPLE = 4
@@ -173,29 +195,37 @@ def write_atomic(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+NATURAL_SPEED_NOTE = ("the field of these nodal coordinates with |r_x| at each node set to the drawn curve's "
+                      "speed (render.natural_speed); positions, r_x directions and r_y are as listed")
+
+
 def write_set(folder: Path, mesh: Mesh, times_s, qs, cam: Camera, images: list[np.ndarray], ext: str,
-              description: str) -> None:
+              description: str, drawn_from: str = NATURAL_SPEED_NOTE, columns: dict | None = None,
+              extra: dict | None = None) -> None:
+    """Frames, frames.csv (image,time and any extra `columns`: name -> one value per frame),
+    ground_truth.json (msc.shapes/1; `extra` keys appended) and camera.json."""
     folder.mkdir(parents=True, exist_ok=True)
     for old in folder.glob("frame_*"):
         old.unlink()
-    rows = ["image,time"]
+    columns = columns or {}
+    rows = [",".join(["image", "time", *columns])]
     for k, (t, img) in enumerate(zip(times_s, images)):
         name = f"frame_{k:03d}.{ext}"
         params = [cv2.IMWRITE_JPEG_QUALITY, 80] if ext == "jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 9]
         ok, buf = cv2.imencode("." + ext, img, params)
         assert ok
         write_atomic(folder / name, buf.tobytes())
-        rows.append(f"{name},{t:.6g}")
+        rows.append(",".join([name, f"{t:.6g}", *(f"{v[k]:.6g}" for v in columns.values())]))
     write_atomic(folder / "frames.csv", ("\n".join(rows) + "\n").encode())
     truth = {
         "schema": "msc.shapes/1",
         "description": description,
-        "drawn_from": "the field of these nodal coordinates with |r_x| at each node set to the drawn curve's "
-                      "speed (render.natural_speed); positions, r_x directions and r_y are as listed",
+        "drawn_from": drawn_from,
         "mesh": {"n_elements": mesh.n_elements, "length_m": mesh.length_m, "height_m": mesh.height_m,
                  "width_m": mesh.width_m},
         "coordinates": ["x", "y", "r_x1", "r_x2", "r_y1", "r_y2"],
         "frames": [{"time_s": float(t), "nodes": np.round(q.reshape(-1, 6), 12).tolist()} for t, q in zip(times_s, qs)],
+        **(extra or {}),
     }
     write_atomic(folder / "ground_truth.json", (json.dumps(truth, indent=1) + "\n").encode())
     camera = {"px_per_m": cam.px_per_m, "origin_px": cam.origin.tolist(), "image_size_px": [cam.width, cam.height],
@@ -325,5 +355,334 @@ def render_all() -> None:
               "PneuNet-sized actuator (chambers on the +x2 side) bent to arcs of 0, 30, 60, 90, 120 degrees")
 
 
+# --- pressure-driven sets: photos of msc's own forward model under known chamber pressures -----------
+# The PneuNet demo body (sample_images/pneunet/plan.yaml): stress-free straight, clamped horizontal at
+# x = 0, gravity in the photo plane, 8 cavities in the +x2 half (one per element of the 8-element fit
+# mesh). The photos are simulated on a finer mesh than msc fits with, so a fit is not an inverse crime.
+PNEUNET_LENGTH_M, PNEUNET_HEIGHT_M, PNEUNET_WIDTH_M = 0.112, 0.0153, 0.015
+PNEUNET_MATERIAL = Material(youngs_modulus_pa=1.2e6, poissons_ratio=0.495, density_kg_m3=1130.0,
+                            viscosity_pa_s=1000.0, law="plane_stress", poisson_split=True)
+PNEUNET_GRAVITY = (0.0, -9.81)  # what msc uses for `gravity: true` (pipeline.run)
+CHAMBER_X1_M = [(round(0.0014 + 0.014 * j, 6), round(0.0126 + 0.014 * j, 6)) for j in range(8)]
+CHAMBER_OFFSET_M, CHAMBER_HEIGHT_M = 0.0038, 0.0046
+PLEAT_HEIGHT_M = 0.008  # how far the drawn pleats stick out beyond the +x2 face
+SIM_ELEMENTS, FIT_ELEMENTS = 16, 8
+SIM_DT_S = 1e-4
+PHOTO_TIMES_S = np.array([0.0, 0.025, 0.05, 0.075, 0.1])
+DENSE_INTERVAL_S = 1e-3
+PNEUNET_BGR = (120, 90, 215)
+PRESSURE_CAMERA = ((640, 480), 3500.0, (110.0, 130.0))  # the pneunet camera; every frame fits (checked)
+FRAME_MARGIN_PX = 8  # the drawn body must stay this far inside the image
+
+
+def minimum_jerk(s):
+    """10 s^3 - 15 s^4 + 6 s^5 on s clipped to [0, 1]: 0 -> 1 with zero rate and curvature at both ends."""
+    s = np.clip(s, 0.0, 1.0)
+    return s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+class RiseThenLinear:
+    """p(t) = 0 before t0, peak * minimum_jerk((t - t0) / (t1 - t0)) on [t0, t1], then linear from peak
+    at t1 to end_pa at t_end (held after); t in s, p in Pa (gauge)."""
+
+    def __init__(self, t0: float, t1: float, peak_pa: float, t_end: float, end_pa: float):
+        self.t0, self.t1, self.peak_pa, self.t_end, self.end_pa = t0, t1, peak_pa, t_end, end_pa
+
+    def __call__(self, t):
+        t = np.asarray(t, float)
+        rise = self.peak_pa * minimum_jerk((t - self.t0) / (self.t1 - self.t0))
+        fall = self.peak_pa + (self.end_pa - self.peak_pa) * np.clip((t - self.t1) / (self.t_end - self.t1), 0, 1)
+        return np.where(t <= self.t1, rise, fall)
+
+    def text(self) -> str:
+        rise = f"P * minimum_jerk((t - {self.t0:g}) / {self.t1 - self.t0:g})" if self.t0 else \
+            f"P * minimum_jerk(t / {self.t1:g})"
+        head = f"p(t) = 0 for t < {self.t0:g} s; " if self.t0 else "p(t) = "
+        tail = (f"P for t > {self.t1:g} s" if self.end_pa == self.peak_pa else
+                f"linear from P at {self.t1:g} s to {self.end_pa / self.peak_pa:g} P at {self.t_end:g} s")
+        return (f"{head}{rise} for {self.t0:g} <= t <= {self.t1:g} s, then {tail}; P = {self.peak_pa:g} Pa; "
+                "minimum_jerk(s) = 10 s^3 - 15 s^4 + 6 s^5")
+
+    def as_dict(self) -> dict:
+        return {"kind": "rise_then_linear", "rise_start_s": self.t0, "rise_end_s": self.t1, "peak_pa": self.peak_pa,
+                "end_s": self.t_end, "end_pa": self.end_pa, "function": self.text()}
+
+
+def pneunet_section(lines=("main",) * 8) -> SimpleNamespace:
+    """The chambers of sample_images/pneunet/plan.yaml as a pressure section (one supply line per name)."""
+    chambers = [SimpleNamespace(x1_start_m=a, x1_end_m=b, offset_m=CHAMBER_OFFSET_M, height_m=CHAMBER_HEIGHT_M,
+                                line=line, polygon_m=None) for (a, b), line in zip(CHAMBER_X1_M, lines)]
+    return SimpleNamespace(mode="shared" if len(set(lines)) == 1 else "per_line", chambers=chambers, points=[])
+
+
+def pneunet_model(n_elements: int = SIM_ELEMENTS, lines=("main",) * 8):
+    """(mesh, model, layout) of the demo body on n_elements (straight stress-free reference)."""
+    mesh = Mesh.straight(n_elements, PNEUNET_LENGTH_M, PNEUNET_HEIGHT_M, PNEUNET_WIDTH_M)
+    return mesh, build_model(mesh, PNEUNET_MATERIAL, PNEUNET_GRAVITY), build_layout(mesh, pneunet_section(lines))
+
+
+def field_nodes(mesh: Mesh, q: np.ndarray, x1) -> np.ndarray:
+    """[x, y, r_x1, r_x2, r_y1, r_y2] of the field r = S(x) e on the centreline at x1 (n,) -> (n, 6):
+    the nodal coordinates of a coarser mesh whose nodes sit at x1 (exact at those points)."""
+    element, local = mesh.locate(np.asarray(x1, float))
+    e = mesh.gather(np.asarray(q, float))[element].reshape(len(element), 6, 2)
+    zero = np.zeros_like(local)
+    s = shape_functions(local, zero, mesh.element_length_m)
+    g = shape_gradients(local, zero, mesh.element_length_m)
+    r, r_x, r_y = (np.einsum("nk,nki->ni", f, e) for f in (s, g[..., 0], g[..., 1]))
+    return np.concatenate([r, r_x, r_y], 1)
+
+
+def coarse_q(mesh: Mesh, q: np.ndarray, n_elements: int = FIT_ELEMENTS) -> np.ndarray:
+    return field_nodes(mesh, q, np.linspace(0.0, mesh.length_m, n_elements + 1)).ravel()
+
+
+def tip_rotation_deg(q: np.ndarray) -> float:
+    """Clockwise rotation of the tip tangent r_x from the clamp's +x direction (the body curls towards -x2)."""
+    tip = np.asarray(q).reshape(-1, 6)[-1]
+    return float(np.degrees(np.arctan2(-tip[3], tip[2])))
+
+
+def pneunet_polygons(mesh: Mesh, q: np.ndarray) -> list[np.ndarray]:
+    """The body and its 8 pleats (one over each cavity), drawn from the field of q."""
+    starts = [a for a, _ in CHAMBER_X1_M]
+    width = CHAMBER_X1_M[0][1] - CHAMBER_X1_M[0][0]
+    return [body_polygon(mesh, q)] + chamber_polygons(mesh, q, starts, width, PLEAT_HEIGHT_M)
+
+
+def bounding_box_px(cam: Camera, polygons: list[np.ndarray]) -> list[float]:
+    """[u_min, v_min, u_max, v_max] of the polygons in pixels, checked to lie FRAME_MARGIN_PX inside the image."""
+    px = cam.to_px(np.concatenate(polygons))
+    box = [float(px[:, 0].min()), float(px[:, 1].min()), float(px[:, 0].max()), float(px[:, 1].max())]
+    m = FRAME_MARGIN_PX
+    if box[0] < m or box[1] < m or box[2] > cam.width - 1 - m or box[3] > cam.height - 1 - m:
+        raise ValueError(f"the body leaves the {cam.width}x{cam.height} image: bounding box {box} px")
+    return [round(b, 1) for b in box]
+
+
+def simulate_pneunet(histories, lines=("main",) * 8, times_s=PHOTO_TIMES_S, dt_s: float = SIM_DT_S):
+    """Rest at the static sag under gravity (p = 0), then the pressures p_ch(t) = histories[ch](t).
+
+    Returns (mesh, model, layout, q at times_s, q0). The pressure table is the histories sampled on
+    the step grid, which is where the integrator evaluates the loads.
+    """
+    mesh, model, layout = pneunet_model(SIM_ELEMENTS, lines)
+    fixed = clamped_dofs(0)
+    q0 = solve_static(model, fixed).q
+    t_end = float(times_s[-1])
+    grid = np.arange(int(round(t_end / dt_s)) + 1) * dt_s
+    table = np.stack([h(grid) for h in histories], 1)
+    loads = Loads(pressure_times_s=grid, pressures_pa=table, chamber_blocks=layout.element_blocks)
+    sol = integrate(model, q0, np.zeros(mesh.n_dof), t_end, dt_s, fixed, loads=loads, output_times=times_s)
+    return mesh, model, layout, sol.q, q0
+
+
+def static_pneunet(pressures_pa, lines=("main",) * 8):
+    """Static equilibria under gravity at each row of pressures_pa (n, n_ch), each load-stepped from the
+    straight reference (solve_static's default), so every state is independent of the others."""
+    mesh, model, layout = pneunet_model(SIM_ELEMENTS, lines)
+    qs = [solve_static(model, clamped_dofs(0), pressures_pa=p, chamber_blocks=layout.element_blocks).q
+          for p in np.atleast_2d(pressures_pa)]
+    return mesh, model, layout, np.array(qs)
+
+
+PLAN_TEMPLATE = """\
+# {title}
+# Photos rendered by `python sample_images/render.py pressure` from msc's own forward model under known
+# chamber pressures (pressure_truth.json), to test fitting the pressure as the unknown. The keyframe
+# times come from the photos' times (frames.csv); there is no motion.duration_s on purpose.
+# Photo 0 is the body at rest sagging under gravity ({sag_mm:.1f} mm at the tip, {sag_deg:.1f} deg); msc computes
+# the stress-free shape that sags into it (reference.sagged_by_gravity, on by default with gravity).
+# 16 elements: the photos come from a 16-element simulation, and 8 elements bend measurably stiffer at
+# these bends (the quasi-static fit of exact shapes reads 2.5 % high at 84 degrees).
+body:
+  length_m: 0.112
+  height_m: 0.0153
+  width_m: 0.015
+  elements: 16
+  material: {{youngs_modulus_pa: 1.2e6, poissons_ratio: 0.495, density_kg_m3: 1130,
+             viscosity_pa_s: 1000, law: plane_stress, poisson_split: true}}
+  gravity: true
+reference: {{shapes: shapes.json, frame: 0}}
+supports: {{clamped: [1]}}
+motion:
+  keyframes: {{shapes: shapes.json, frames: all}}   # photo k is reached at its time in frames.csv
+constraints: positions_and_gradients
+output: {{sample_interval_s: {sample_interval}}}
+solver: {{time_step_s: 1.0e-4}}
+pressure:
+  mode: {mode}
+  chambers:
+{chambers}
+  min_pa: 0
+  max_pa: 500000
+{pressure_extra}"""
+
+
+def write_pressure_plan(folder: Path, title: str, lines, rest_q: np.ndarray, sample_interval_s: float = 1e-4,
+                        pressure_extra: str = "") -> None:
+    mode = "shared" if len(set(lines)) == 1 else "per_line"
+    rows = []
+    for (a, b), line in zip(CHAMBER_X1_M, lines):
+        tail = "" if mode == "shared" else f", line: {line}"
+        rows.append(f"    - {{x1_start_m: {a:g}, x1_end_m: {b:g}, offset_m: {CHAMBER_OFFSET_M:g}, "
+                    f"height_m: {CHAMBER_HEIGHT_M:g}{tail}}}")
+    title = "\n# ".join(textwrap.wrap(title, 100))
+    text = PLAN_TEMPLATE.format(title=title, mode=mode, chambers="\n".join(rows), sample_interval=f"{sample_interval_s:.1e}",
+                                pressure_extra=pressure_extra,
+                                sag_mm=-1e3 * rest_q[-5], sag_deg=tip_rotation_deg(rest_q))
+    write_atomic(folder / "plan.yaml", text.encode())
+
+
+def render_pressure_set(folder: Path, description: str, mesh: Mesh, layout, times_s, qs, seed: int,
+                        channels: dict, history: dict, lines, columns: dict | None = None,
+                        sample_interval_s: float = 1e-4, pressure_extra: str = "") -> dict:
+    """Photos of the 16-element states qs, ground truth on 8 elements (+ fine_mesh), pressure_truth.json
+    and plan.yaml. channels: name -> pressure at each photo (Pa); history: the function and dense table."""
+    folder = Path(folder)
+    rng = np.random.default_rng(seed)
+    cam = Camera(*PRESSURE_CAMERA)
+    clamp = clamp_shapes(0.013, 0.012, -0.04)
+    imgs, boxes = [], []
+    for q in qs:
+        polygons = pneunet_polygons(mesh, q)
+        boxes.append(bounding_box_px(cam, polygons))
+        imgs.append(photo(cam, polygons, clamp, PNEUNET_BGR, rng, shadow_px=(5, 6)))
+    fit_mesh = Mesh.straight(FIT_ELEMENTS, mesh.length_m, mesh.height_m, mesh.width_m)
+    coarse = [coarse_q(mesh, q) for q in qs]
+    fine = {"n_elements": mesh.n_elements, "length_m": mesh.length_m, "height_m": mesh.height_m,
+            "width_m": mesh.width_m, "note": "the simulated coordinates the photos are drawn from (exact floats)",
+            "frames": [{"time_s": float(t), "nodes": q.reshape(-1, 6).tolist()} for t, q in zip(times_s, qs)]}
+    drawn = (f"the field r = S(x) e of the {mesh.n_elements}-element simulation (fine_mesh), drawn exactly; "
+             f"the {FIT_ELEMENTS}-element nodes are that field's r, r_x = dr/dx1 and r_y = dr/dx2 at x1 = k L/8")
+    write_set(folder, fit_mesh, times_s, coarse, cam, imgs, "png", description, drawn_from=drawn, columns=columns,
+              extra={"fine_mesh": fine})
+    rotations = [round(tip_rotation_deg(q), 3) for q in qs]
+    truth = {
+        "schema": "msc.pressure_truth/1",
+        "description": description,
+        "units": "Pa (gauge); times in s",
+        "mode": layout.mode,
+        "channels": list(layout.channel_names),
+        "frames": [{"image": f"frame_{k:03d}.png", "time_s": float(t),
+                    "pressures_pa": [float(v[k]) for v in channels.values()],
+                    "tip_rotation_deg": rotations[k], "bounding_box_px": boxes[k]}
+                   for k, t in enumerate(times_s)],
+        **history,
+        "body": {"length_m": mesh.length_m, "height_m": mesh.height_m, "width_m": mesh.width_m,
+                 "reference": "straight (stress-free), clamped horizontal at x = 0 (node 1)"},
+        "material": {"youngs_modulus_pa": PNEUNET_MATERIAL.youngs_modulus_pa,
+                     "poissons_ratio": PNEUNET_MATERIAL.poissons_ratio,
+                     "density_kg_m3": PNEUNET_MATERIAL.density_kg_m3,
+                     "viscosity_pa_s": PNEUNET_MATERIAL.viscosity_pa_s,
+                     "bulk_viscosity_pa_s": PNEUNET_MATERIAL.bulk_viscosity_pa_s,
+                     "law": PNEUNET_MATERIAL.law, "poisson_split": PNEUNET_MATERIAL.poisson_split},
+        "gravity_m_s2": list(PNEUNET_GRAVITY),
+        "chambers": [{"x1_start_m": a, "x1_end_m": b, "offset_m": CHAMBER_OFFSET_M, "height_m": CHAMBER_HEIGHT_M,
+                      "line": line} for (a, b), line in zip(CHAMBER_X1_M, lines)],
+        "simulation_mesh": {"n_elements": mesh.n_elements, "length_m": mesh.length_m, "height_m": mesh.height_m,
+                            "width_m": mesh.width_m},
+    }
+    write_atomic(folder / "pressure_truth.json", (json.dumps(truth, indent=1) + "\n").encode())
+    write_pressure_plan(folder, description, lines, qs[0], sample_interval_s, pressure_extra)
+    return truth
+
+
+def dense_table(histories, names, t_end: float = float(PHOTO_TIMES_S[-1])) -> dict:
+    t = np.round(np.arange(int(round(t_end / DENSE_INTERVAL_S)) + 1) * DENSE_INTERVAL_S, 9)
+    return {"interval_s": DENSE_INTERVAL_S, "times_s": t.tolist(),
+            "pressures_pa": {n: np.round(h(t), 6).tolist() for n, h in zip(names, histories)}}
+
+
+def dynamic_history_entry(histories, names, t_end: float = float(PHOTO_TIMES_S[-1])) -> dict:
+    return {
+        "history": {n: h.as_dict() for n, h in zip(names, histories)},
+        "dense": dense_table(histories, names, t_end),
+        "simulation": {"integrator": "pipeline.integrate.integrate, generalized alpha (rho_inf "
+                                     f"{GeneralizedAlpha().rho_inf:g}), viscous damping on, tol 1e-10",
+                       "time_step_s": SIM_DT_S,
+                       "pressure_table": "the histories sampled every time step (the integrator evaluates "
+                                         "the loads at the step times)",
+                       "loads": "follower chamber pressures (pipeline.pressure.build_layout, Nanson) and gravity",
+                       "initial_state": "at rest in the static equilibrium under gravity at p = 0 "
+                                        "(pipeline.integrate.solve_static, default settings)"},
+    }
+
+
+#: Peak of the shared history: the last photo (0.1 s, p = 0.8 P) shows about 90 deg of tip rotation.
+DYNAMIC_PEAK_PA = 2.8e5
+#: Two lines: base (4 chambers nearest the clamp) rises first and falls back to 60 %; tip rises later, 1.75x lower.
+TWO_GROUP_PEAKS_PA = (2.8e5, 1.6e5)
+STATIC_PRESSURES_PA = np.arange(8) * 5e4  # 0 .. 350 kPa
+
+
+def render_pneunet_dynamic(folder: Path = HERE / "pneunet_dynamic", seed: int = 20251) -> dict:
+    history = RiseThenLinear(0.0, 0.07, DYNAMIC_PEAK_PA, 0.1, 0.8 * DYNAMIC_PEAK_PA)
+    mesh, _, layout, qs, _ = simulate_pneunet([history])
+    return render_pressure_set(
+        folder, "PneuNet actuator simulated from rest (sagged under gravity) under a known shared chamber "
+        "pressure (minimum-jerk rise to P in 70 ms, linear fall to 0.8 P at 100 ms)", mesh, layout, PHOTO_TIMES_S,
+        qs, seed, {"shared": history(PHOTO_TIMES_S)}, dynamic_history_entry([history], ["shared"]), ("main",) * 8)
+
+
+def render_pneunet_two_groups(folder: Path = HERE / "pneunet_two_groups", seed: int = 20252) -> dict:
+    base_peak, tip_peak = TWO_GROUP_PEAKS_PA
+    histories = [RiseThenLinear(0.0, 0.05, base_peak, 0.1, 0.6 * base_peak),
+                 RiseThenLinear(0.02, 0.08, tip_peak, 0.1, tip_peak)]
+    lines = ("base",) * 4 + ("tip",) * 4
+    mesh, _, layout, qs, _ = simulate_pneunet(histories, lines)
+    return render_pressure_set(
+        folder, "PneuNet actuator with two supply lines (base: the 4 chambers nearest the clamp, tip: the other "
+        "4) simulated from rest under known pressures (base first, falling back; tip later)", mesh, layout,
+        PHOTO_TIMES_S, qs, seed, {n: h(PHOTO_TIMES_S) for n, h in zip(layout.channel_names, histories)},
+        dynamic_history_entry(histories, layout.channel_names), lines)
+
+
+def render_pneunet_static(folder: Path = HERE / "pneunet_static", seed: int = 20253) -> dict:
+    p = STATIC_PRESSURES_PA
+    mesh, _, layout, qs = static_pneunet(p[:, None])
+    times = np.arange(len(p)) * 1.0
+    history = {"static": {"function": "static equilibria under gravity at the listed shared pressures, one photo "
+                                      "per second (time = k s, a lab log); no dynamics",
+                          "solver": "pipeline.integrate.solve_static (default settings: load stepping from the "
+                                    "straight reference), each frame on its own"}}
+    return render_pressure_set(
+        folder, "PneuNet actuator at rest in its static equilibria under gravity at known shared pressures "
+        f"{', '.join(f'{v / 1e3:g}' for v in p)} kPa", mesh, layout, times, qs, seed, {"shared": p}, history,
+        ("main",) * 8, columns={"pressure_pa": p}, sample_interval_s=1e-2,
+        pressure_extra="  fit: {dynamic: false}   # photos taken at rest: the quasi-static fit alone\n")
+
+
+#: The demo's inflation: a minimum-jerk rise to RAMP_PEAK_PA in RAMP_RISE_S, held; photographed every 0.2 s
+#: until RAMP_PHOTO_TIMES_S[-1], when the body has nearly come to rest, as a rest-to-rest plan through the photos
+#: assumes. The rise is slow against the 0.16 s first bending period, so the plan's spline through the photos
+#: stays within 0.33 % of L of the true motion (a 0.4 s rise photographed every 0.1 s: 1.6 %).
+RAMP_PEAK_PA = 3.0e5
+RAMP_RISE_S = 0.8
+RAMP_PHOTO_TIMES_S = np.round(np.arange(6) * 0.2, 9)
+
+
+def render_pneunet_ramp(folder: Path = HERE / "pneunet_ramp", seed: int = 20254) -> dict:
+    history = RiseThenLinear(0.0, RAMP_RISE_S, RAMP_PEAK_PA, float(RAMP_PHOTO_TIMES_S[-1]), RAMP_PEAK_PA)
+    mesh, _, layout, qs, _ = simulate_pneunet([history], times_s=RAMP_PHOTO_TIMES_S)
+    return render_pressure_set(
+        folder, "PneuNet actuator inflated from rest (sagged under gravity) by a known shared chamber pressure: "
+        f"a minimum-jerk rise to {RAMP_PEAK_PA / 1e3:g} kPa in {RAMP_RISE_S:g} s, then held; photographed every "
+        "0.2 s", mesh, layout, RAMP_PHOTO_TIMES_S, qs, seed, {"shared": history(RAMP_PHOTO_TIMES_S)},
+        dynamic_history_entry([history], ["shared"], float(RAMP_PHOTO_TIMES_S[-1])), ("main",) * 8,
+        sample_interval_s=1e-3)
+
+
+def render_pressure() -> None:
+    for render_set in (render_pneunet_dynamic, render_pneunet_two_groups, render_pneunet_static, render_pneunet_ramp):
+        render_set()
+
+
 if __name__ == "__main__":
-    render_all()
+    what = sys.argv[1] if len(sys.argv) > 1 else "classic"
+    if what not in ("classic", "pressure", "all"):
+        sys.exit("usage: python sample_images/render.py [classic | pressure | all]")
+    if what in ("classic", "all"):
+        render_all()
+    if what in ("pressure", "all"):
+        render_pressure()

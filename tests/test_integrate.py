@@ -214,3 +214,43 @@ def test_static_solver_reports_a_load_it_cannot_reach():
     load[node_dofs(8, "position")[0]] = -50.0  # a huge axial push: buckling and beyond
     with pytest.raises(ConvergenceError, match="static Newton did not converge"):
         solve_static(model, clamped_dofs(0), load=load, load_steps=2, max_iterations=6)
+
+
+def test_forward_sensitivities_match_finite_differences_of_whole_simulations():
+    """dq(t)/dtheta for six parameters of two chamber groups' pressure tables (hat functions in time),
+    by the compiled forward sensitivities (exact Newton matrix at every step), against central
+    differences of complete simulations (measured agreement 2e-8 to 9e-8 relative, the differences'
+    own truncation); the sensitivity run's states equal a plain run's."""
+    mesh = ACTUATOR
+    model = build_model(mesh, MATERIAL)
+    layout = build_layout(mesh, chambers(mesh, ("a",) * 4 + ("b",) * 4))
+    T, dt = 0.02, 2e-4
+    n = int(round(T / dt))
+    grid = np.arange(n + 1) * dt
+    hats = np.maximum(0.0, 1.0 - np.abs(grid[:, None] - np.array([0.005, 0.01, 0.015])[None]) / 0.006)  # (n+1, 3)
+    dP = np.zeros((n + 1, 2, 6))
+    dP[:, 0, :3], dP[:, 1, 3:] = hats, hats
+
+    def run(theta, sensitivity=False):
+        table = np.stack([hats @ theta[:3], hats @ theta[3:]], 1)
+        return integrate(model, mesh.reference, np.zeros(mesh.n_dof), T, dt, clamped_dofs(0),
+                         loads=Loads(pressure_times_s=grid, pressures_pa=table, chamber_blocks=layout.element_blocks),
+                         tol=1e-13, pressure_sensitivity=dP if sensitivity else None)
+
+    theta = np.array([3e4, 5e4, 2e4, 1e4, 4e4, 6e4])
+    sol = run(theta, True)
+    assert np.abs(sol.q - run(theta).q).max() < 1e-10 * np.abs(sol.q).max()
+    for j in range(6):
+        step = np.zeros(6)
+        step[j] = 10.0
+        fd = (run(theta + step).q - run(theta - step).q) / 20.0
+        assert np.abs(sol.sensitivity[:, :, j] - fd).max() < 1e-6 * np.abs(fd).max()
+
+
+def test_sensitivity_table_shape_is_checked():
+    model = build_model(ACTUATOR, MATERIAL)
+    layout = build_layout(ACTUATOR, chambers(ACTUATOR))
+    loads = Loads(pressure_times_s=[0.0, 1e-3], pressures_pa=[[0.0], [1e4]], chamber_blocks=layout.element_blocks)
+    with pytest.raises(ValueError, match="pressure_sensitivity must be"):
+        integrate(model, ACTUATOR.reference, np.zeros(ACTUATOR.n_dof), 1e-3, 1e-4, clamped_dofs(0), loads=loads,
+                  pressure_sensitivity=np.zeros((3, 1, 2)))

@@ -73,9 +73,10 @@ def test_keyframes_quintic_spline_interpolates_rest_to_rest(tmp_path, interpolat
                         f"keyframes: {{shapes: shapes.json, interpolation: {interpolation}}}")
     plan = parse_plan(text.replace("PROFILE", "paper_quadratic"), tmp_path / "plan.yaml")
     cons = build_constraints(plan, mesh)
-    f, fd, fdd = cons.evaluate(np.linspace(0, 0.01, 4))  # keyframes evenly spaced by default
-    kf_times = np.linspace(0, 0.01, 4)
-    np.testing.assert_allclose(cons.evaluate(kf_times)[0], q[:, cons.dofs], atol=1e-12)
+    f, fd, fdd = cons.evaluate(times)  # keyframes at the photos' times by default (here already 0 .. duration_s)
+    np.testing.assert_allclose(cons.evaluate(times)[0], q[:, cons.dofs], atol=1e-12)
+    np.testing.assert_allclose(cons.keyframes.times_s, times, rtol=0, atol=1e-15)
+    assert "photos' times" in cons.keyframes.time_source
     assert np.abs(fd[[0, -1]]).max() < 1e-9 and np.abs(fdd[[0, -1]]).max() < 1e-6  # clamped ends
     t = np.linspace(1e-3, 9e-3, 5)
     h = 1e-7

@@ -48,11 +48,14 @@ def test_demo_writes_every_output(demo_run):
                  "pressure.json", "pressure.png", "final_shape.png", "run.mcap", "run.rrd",
                  "shapes_reconstruct.mcap", "shapes_reconstruct.rrd"]:
         assert (demo_run / name).is_file(), name
-    assert len(list((demo_run / "shapes_overlays").glob("*.png"))) == 5
+    assert len(list((demo_run / "shapes_overlays").glob("*.png"))) == 6
     summary = json.loads((demo_run / "summary.json").read_text())
     for key in ["max_tracking_error_m", "max_gradient_error", "constraint_residual", "max_pressure_pa",
-                "pressure_residual", "pressure_tracking_error_m"]:
+                "pressure_residual", "pressure_tracking_error_m", "keyframe_error_m"]:
         assert np.isfinite(summary[key]), key
+    assert summary["pressure_method"] == "fit" and summary["unreachable_keyframes"] == []
+    assert summary["keyframe_error_m"] < 0.003 * 0.112  # the pressure alone passes through the photos
+    assert summary["pressure_tracking_error_m"] < 0.01 * 0.112
     assert set(STAGES) <= set(summary["stage_seconds"])
     # the inverse forces, simulated forward, reproduce the photographed motion (0.5 % of L)
     assert summary["max_tracking_error_m"] < 0.005 * 0.112
@@ -68,7 +71,8 @@ def test_mcap_holds_every_stage_with_the_run_values(demo_run):
     finished = {s.name for s in stages(run) if s.status == "end"}
     assert set(STAGES) <= finished
     for topic in ["/trajectory/constraints", "/inverse/multipliers", "/inverse/actuation", "/inverse/shape",
-                  "/forward/tracking_error_m", "/pressure/channels", "/pressure/residual"]:
+                  "/forward/tracking_error_m", "/pressure/channels", "/pressure/keyframe_fit",
+                  "/pressure/keyframe_error_m", "/pressure/tracking_error_m"]:
         assert run.on(topic), topic
     ts = np.load(demo_run / "timeseries.npz")
     _, t, actuation = series_table(run, "/inverse/actuation")
@@ -82,7 +86,7 @@ def test_mcap_holds_every_stage_with_the_run_values(demo_run):
     recon = read_run(demo_run / "shapes_reconstruct.mcap")
     assert {"extract", "reconstruct"} <= {s.name for s in stages(recon) if s.status == "end"}
     photos = [k for k in recon.metadata["msc.inputs"] if k.endswith(".png")]
-    assert len(photos) == 5
+    assert len(photos) == 6
     for topic in ["/extract/photo", "/extract/mask", "/extract/photo/outline", "/extract/centreline",
                   "/extract/thickness", "/reconstruct/nodes", "/reconstruct/residual_m"]:
         assert recon.on(topic), topic

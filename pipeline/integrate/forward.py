@@ -21,7 +21,7 @@ from ..ancf.forces import BeamModel
 from ..ancf.mesh import free_dofs
 from ..errors import ConvergenceError
 from . import steps
-from .linalg import band_storage, element_bandwidth, free_index_map
+from .linalg import band_lu_solve, band_storage, element_bandwidth, free_index_map
 from .scheme import GeneralizedAlpha
 
 
@@ -60,6 +60,7 @@ class DynamicSolution:
     qddot: NDArray  # (n_out, n_dof)
     newton_iterations: int
     matrix_updates: int = 0  # factorizations of the Newton matrix
+    sensitivity: NDArray | None = None  # (n_out, n_dof, n_th) dq/dtheta when asked (integrate's pressure_sensitivity)
 
 
 def _table(times, values, width: int, what: str) -> tuple[NDArray, NDArray]:
@@ -136,6 +137,7 @@ def integrate(
     max_iterations: int = 20,
     progress: Callable[[float], None] | None = None,
     prescribed: Prescribed | None = None,
+    pressure_sensitivity: NDArray | None = None,
 ) -> DynamicSolution:
     """Integrate M q'' = Q from (q0, v0) at t = 0 to t_end with steps dt (generalized-alpha, modified Newton).
 
@@ -143,6 +145,12 @@ def integrate(
     and v0 are ignored). Results are stored at ``output_times`` (default: every step); they must lie
     on the step grid. Converged when the position-level Newton step is at most tol * max(1, |q0|).
     ``progress(t)`` is called about every 1 % of the steps.
+
+    pressure_sensitivity: (n_steps + 1, n_ch, n_th) dp_ch(t_k)/dtheta_j on the step grid for parameters
+    theta of the chamber pressures (loads.pressures_pa must then be those pressures); the solution's
+    ``sensitivity`` is dq/dtheta at the output times (forward sensitivities of the scheme with the exact
+    Newton matrix at every step, about 3x the cost of a plain run). The initial state (q0, v0) is taken
+    as independent of theta; its acceleration is not (through p(0)).
     """
     n_steps = int(round(t_end / dt))
     if n_steps < 1 or abs(n_steps * dt - t_end) > 1e-9 * max(t_end, 1.0):
@@ -182,12 +190,21 @@ def integrate(
     newton = steps.NewtonSettings(float(tol * max(1.0, np.linalg.norm(q))), int(max_iterations))
     coefficients = scheme.coefficients(dt)
     istate = np.array([1, 0, 0, 0], dtype=np.int64)
+    sens = None
+    if pressure_sensitivity is not None:
+        sens = _sensitivity_state(system, w, pressure_sensitivity, n_steps, n_out)
+        if out_index[0] >= 0:
+            sens.OUT[out_index[0]][system.free] = sens.S_q
     chunk = n_steps if progress is None else max(1, n_steps // 100)
     while istate[0] <= n_steps:
         k_first = int(istate[0])
         k_stop = min(n_steps, k_first + chunk - 1)
-        status = steps.alpha_steps(system, coefficients, newton, grid, istate, k_stop, x, vf, a, acc, w,
-                                   out_index, Q_out, V_out, A_out)
+        if sens is None:
+            status = steps.alpha_steps(system, coefficients, newton, grid, istate, k_stop, x, vf, a, acc, w,
+                                       out_index, Q_out, V_out, A_out)
+        else:
+            status = steps.alpha_steps_sensitivity(system, coefficients, newton, grid, istate, k_stop, x, vf, a, acc,
+                                                   w, out_index, Q_out, V_out, A_out, sens)
         if status != steps.STEPS_DONE:
             t = grid[int(istate[0])]
             what = ("has a singular Newton matrix" if status == steps.STEPS_SINGULAR
@@ -197,4 +214,34 @@ def integrate(
         if progress is not None:
             for k in range(k_first, int(istate[0])):
                 progress(float(grid[k]))
-    return DynamicSolution(grid[out_steps], Q_out, V_out, A_out, int(istate[1]), int(istate[2]))
+    return DynamicSolution(grid[out_steps], Q_out, V_out, A_out, int(istate[1]), int(istate[2]),
+                           None if sens is None else sens.OUT)
+
+
+def _sensitivity_state(system: steps.StepSystem, w: steps.Workspace, dP, n_steps: int, n_out: int) -> steps.Sensitivity:
+    """Zero state sensitivities, and dq''_0/dtheta = M_ff^-1 (sum_ch dp_ch(0)/dtheta K_ch q0)_free from
+    the mass factors initial_acceleration left in w (the initial state itself does not depend on theta)."""
+    n_ch = system.chamber_blocks.shape[0]
+    dP = _own(dP)
+    if dP.ndim != 3 or dP.shape[:2] != (n_steps + 1, n_ch):
+        raise ValueError(f"pressure_sensitivity must be (n_steps + 1, n_ch, n_params) = ({n_steps + 1}, {n_ch}, m), "
+                         f"got {dP.shape}")
+    n_f, m = len(system.free), dP.shape[2]
+    n_dof, n_el = w.q.shape[1], system.element_mass.shape[0]
+    zeros = lambda *shape: np.zeros(shape)  # noqa: E731
+    s = steps.Sensitivity(dP, zeros(n_f, m), zeros(n_f, m), zeros(n_f, m), zeros(n_f, m), zeros(n_out, n_dof, m),
+                          zeros(n_el, 12, 12), zeros(n_el, 12, 12), zeros(n_dof, m), zeros(n_dof, m),
+                          zeros(n_dof, m), zeros(n_f, m), zeros(n_f))
+    e = w.q[0][6 * np.arange(n_el)[:, None] + np.arange(12)]  # (n_el, 12) element coordinates at t = 0
+    Kq = np.zeros((n_ch, n_dof))
+    for ch in range(n_ch):
+        element_force = np.einsum("eij,ej->ei", system.chamber_blocks[ch], e)  # (n_el, 12)
+        Kq[ch, :-6] += element_force[:, :6].ravel()  # node e of element e
+        Kq[ch, 6:] += element_force[:, 6:].ravel()  # node e + 1
+    rhs = np.einsum("cd,cm->dm", Kq, dP[0])[system.free]
+    for col in range(m):
+        column = np.ascontiguousarray(rhs[:, col])
+        band_lu_solve(w.ab, system.kl, system.ku, w.piv, column)
+        s.S_acc[:, col] = column
+        s.S_a[:, col] = column
+    return s

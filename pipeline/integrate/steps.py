@@ -198,6 +198,71 @@ def _correction(system, w, b_q):
 
 
 @njit(cache=True, fastmath={"contract"})
+def solve_step(system, c, newton, k, t, x, v, a, acc, w, istate):
+    """Newton's method for the acceleration of step k at time t: leaves the converged q''_new in
+    w.acc_new (and the last trial state in w); returns STEPS_DONE, STEPS_NOT_CONVERGED or
+    STEPS_SINGULAR. istate[1:4] (iterations, factorizations, factors valid) are updated."""
+    n = x.shape[0]
+    b_q, b_v = newton_factors(c)
+    _prescribe(system, k, w)
+    _loads_at(system, t, w)
+    for j in range(n):
+        w.acc_new[j] = acc[j]
+    prev = np.inf
+    fresh = False
+    budget = newton.max_iterations
+    it = 0
+    while it < budget:
+        for j in range(n):
+            d = system.free[j]
+            qn, vn, _ = alpha_update(x[j], v[j], a[j], acc[j], w.acc_new[j], c)
+            w.q[0, d], w.v[0, d], w.acc_full[0, d] = qn, vn, w.acc_new[j]
+        residual_into(system, w)
+        if istate[3] == 0:
+            if factorize_newton_matrix(system, w, b_q, b_v) != 0:
+                return STEPS_SINGULAR
+            istate[2] += 1
+            istate[3] = 1
+            fresh = True
+        step = _correction(system, w, b_q)
+        istate[1] += 1
+        stale_limit = it == budget - 1 and budget == newton.max_iterations
+        if not fresh and (not np.isfinite(step) or (it >= 1 and step > REFRESH_RATIO * prev) or stale_limit):
+            # slow contraction, a blow-up, or the iteration limit with factors of an earlier
+            # state: refresh them at this iterate (and, at the limit, allow a second budget)
+            if factorize_newton_matrix(system, w, b_q, b_v) != 0:
+                return STEPS_SINGULAR
+            istate[2] += 1
+            fresh = True
+            if stale_limit:
+                budget += newton.max_iterations
+            step = _correction(system, w, b_q)
+        if not np.isfinite(step):
+            return STEPS_NOT_CONVERGED
+        for j in range(n):
+            w.acc_new[j] += w.da[j]
+        prev = step
+        if step <= newton.tol_abs:
+            return STEPS_DONE
+        it += 1
+    return STEPS_NOT_CONVERGED
+
+
+@njit(cache=True)
+def finish_step(system, c, k, x, v, a, acc, w, out_index, OUT_Q, OUT_V, OUT_A):
+    """The update formula with the converged acceleration w.acc_new; stores row k if asked."""
+    for j in range(x.shape[0]):
+        d = system.free[j]
+        x[j], v[j], a[j] = alpha_update(x[j], v[j], a[j], acc[j], w.acc_new[j], c)
+        acc[j] = w.acc_new[j]
+        w.q[0, d], w.v[0, d], w.acc_full[0, d] = x[j], v[j], acc[j]
+    row = out_index[k]
+    if row >= 0:
+        for j in range(w.q.shape[1]):
+            OUT_Q[row, j], OUT_V[row, j], OUT_A[row, j] = w.q[0, j], w.v[0, j], w.acc_full[0, j]
+
+
+@njit(cache=True, fastmath={"contract"})
 def alpha_steps(system, c, newton, grid, istate, k_stop, x, v, a, acc, w, out_index, OUT_Q, OUT_V, OUT_A):
     """Generalized-alpha steps k = istate[0] .. k_stop on the grid (n_steps + 1,) s.
 
@@ -207,68 +272,153 @@ def alpha_steps(system, c, newton, grid, istate, k_stop, x, v, a, acc, w, out_in
     coordinates). Returns STEPS_DONE, or STEPS_NOT_CONVERGED / STEPS_SINGULAR with istate[0] at the
     failed step.
     """
-    n = x.shape[0]
-    b_q, b_v = newton_factors(c)
     k = istate[0]
     while k <= k_stop:
-        t = grid[k]
-        _prescribe(system, k, w)
-        _loads_at(system, t, w)
-        for j in range(n):
-            w.acc_new[j] = acc[j]
-        prev = np.inf
-        fresh = False
-        converged = False
-        budget = newton.max_iterations
-        it = 0
-        while it < budget:
-            for j in range(n):
-                d = system.free[j]
-                qn, vn, _ = alpha_update(x[j], v[j], a[j], acc[j], w.acc_new[j], c)
-                w.q[0, d], w.v[0, d], w.acc_full[0, d] = qn, vn, w.acc_new[j]
-            residual_into(system, w)
-            if istate[3] == 0:
-                if factorize_newton_matrix(system, w, b_q, b_v) != 0:
-                    istate[0] = k
-                    return STEPS_SINGULAR
-                istate[2] += 1
-                istate[3] = 1
-                fresh = True
-            step = _correction(system, w, b_q)
-            istate[1] += 1
-            stale_limit = it == budget - 1 and budget == newton.max_iterations
-            if not fresh and (not np.isfinite(step) or (it >= 1 and step > REFRESH_RATIO * prev) or stale_limit):
-                # slow contraction, a blow-up, or the iteration limit with factors of an earlier
-                # state: refresh them at this iterate (and, at the limit, allow a second budget)
-                if factorize_newton_matrix(system, w, b_q, b_v) != 0:
-                    istate[0] = k
-                    return STEPS_SINGULAR
-                istate[2] += 1
-                fresh = True
-                if stale_limit:
-                    budget += newton.max_iterations
-                step = _correction(system, w, b_q)
-            if not np.isfinite(step):
-                break
-            for j in range(n):
-                w.acc_new[j] += w.da[j]
-            prev = step
-            if step <= newton.tol_abs:
-                converged = True
-                break
-            it += 1
-        if not converged:
+        status = solve_step(system, c, newton, k, grid[k], x, v, a, acc, w, istate)
+        if status != STEPS_DONE:
             istate[0] = k
-            return STEPS_NOT_CONVERGED
-        for j in range(n):  # the update formula with the converged acceleration
+            return status
+        finish_step(system, c, k, x, v, a, acc, w, out_index, OUT_Q, OUT_V, OUT_A)
+        k += 1
+    istate[0] = k
+    return STEPS_DONE
+
+
+# --- forward sensitivities with respect to the pressure parameters ---------------------------------
+class Sensitivity(NamedTuple):
+    """Forward sensitivities of the step loop with respect to n_th parameters of the pressures.
+
+    dP: (n_steps + 1, n_ch, n_th) dp_ch(t_k)/d theta_j on the step grid (the pressures themselves are
+    the load table); S_q, S_v, S_a, S_acc: (n_f, n_th) d(state)/d theta of the free coordinates at the
+    last converged step; OUT: (n_out, n_dof, n_th) dq/d theta at the stored rows. Scratch: K, C
+    (n_el, 12, 12) the tangents; Xq, Xv, Y (n_dof, n_th) predictor sensitivities and products;
+    R (n_f, n_th) right-hand sides; col (n_f,).
+    """
+
+    dP: NDArray
+    S_q: NDArray
+    S_v: NDArray
+    S_a: NDArray
+    S_acc: NDArray
+    OUT: NDArray
+    K: NDArray
+    C: NDArray
+    Xq: NDArray
+    Xv: NDArray
+    Y: NDArray
+    R: NDArray
+    col: NDArray
+
+
+@njit(cache=True)
+def _block_product(blocks, X, Y, sign):
+    """Y += sign (assembled blocks) X for X, Y (n_dof, m), element by element (dofs 6e..6e+11)."""
+    for e in range(blocks.shape[0]):
+        b = 6 * e
+        for i in range(12):
+            for j in range(12):
+                kij = sign * blocks[e, i, j]
+                if kij != 0.0:
+                    for m in range(X.shape[1]):
+                        Y[b + i, m] += kij * X[b + j, m]
+
+
+@njit(cache=True, fastmath={"contract"})
+def sensitivity_update(system, c, k, w, s, istate):
+    """Differentiate the converged step k (state in w) with respect to theta:
+
+    A dq''_new = -(K_t dq^ + C_t dv^) + dQ/dtheta,  A = M + b_q K_t + b_v C_t (exact, at the new state),
+
+    where dq^, dv^ are the sensitivities of the update formula's predictor (the new q and q' without
+    their b_q q''_new and b_v q''_new parts), K_t = K_k + K_v - sum_ch p_ch K_ch, C_t = C_d, and
+    dQ/dtheta_j = sum_ch dp_ch(t_k)/dtheta_j K_ch q_new. The exact A is factorized into w's factors,
+    which the next step's Newton iteration then reuses. Returns the band LU status."""
+    n, m = s.S_q.shape
+    b_q, b_v = newton_factors(c)
+    am, af = c.alpha_m, c.alpha_f
+    n_el = system.element_mass.shape[0]
+    cb = system.chamber_blocks
+    s.K[:, :, :] = 0.0
+    element_tangents_into(w.q, w.v, 0, system.layout, True, system.viscous, 1.0, 0.0, s.K)
+    for ch in range(cb.shape[0]):
+        p = w.p_now[ch]
+        for e in range(n_el):
+            for i in range(12):
+                for j in range(12):
+                    s.K[e, i, j] -= p * cb[ch, e, i, j]
+    s.C[:, :, :] = 0.0
+    if system.viscous:
+        element_tangents_into(w.q, w.v, 0, system.layout, True, True, 0.0, 1.0, s.C)
+    for e in range(n_el):
+        for i in range(12):
+            for j in range(12):
+                w.blocks[e, i, j] = system.element_mass[e, i, j] + b_q * s.K[e, i, j] + b_v * s.C[e, i, j]
+    w.ab[:, :] = 0.0
+    band_add_blocks(w.ab, system.kl, system.ku, w.blocks, system.gmap)
+    status = band_lu_factor(w.ab, system.kl, system.ku, w.piv)
+    if status != 0:
+        return status
+    istate[2] += 1
+    istate[3] = 1
+    inv = 1.0 / (1.0 - am)
+    s.Xq[:, :] = 0.0
+    s.Xv[:, :] = 0.0
+    for j in range(n):
+        d = system.free[j]
+        for col in range(m):
+            a_pred = (af * s.S_acc[j, col] - am * s.S_a[j, col]) * inv  # a_new without its q''_new part
+            s.Xq[d, col] = s.S_q[j, col] + c.dt * s.S_v[j, col] + c.dt * c.dt * (
+                (0.5 - c.beta) * s.S_a[j, col] + c.beta * a_pred)
+            s.Xv[d, col] = s.S_v[j, col] + c.dt * ((1.0 - c.gamma) * s.S_a[j, col] + c.gamma * a_pred)
+    s.Y[:, :] = 0.0
+    _block_product(s.K, s.Xq, s.Y, -1.0)
+    if system.viscous:
+        _block_product(s.C, s.Xv, s.Y, -1.0)
+    for ch in range(cb.shape[0]):  # + dQ/dtheta: (K_ch q_new) dp_ch/dtheta
+        for e in range(n_el):
+            b = 6 * e
+            for i in range(12):
+                kq = 0.0
+                for j in range(12):
+                    kq += cb[ch, e, i, j] * w.q[0, b + j]
+                if kq != 0.0:
+                    for col in range(m):
+                        s.Y[b + i, col] += kq * s.dP[k, ch, col]
+    for col in range(m):
+        for j in range(n):
+            s.col[j] = s.Y[system.free[j], col]
+        band_lu_solve(w.ab, system.kl, system.ku, w.piv, s.col)  # dq''_new
+        for j in range(n):
             d = system.free[j]
-            x[j], v[j], a[j] = alpha_update(x[j], v[j], a[j], acc[j], w.acc_new[j], c)
-            acc[j] = w.acc_new[j]
-            w.q[0, d], w.v[0, d], w.acc_full[0, d] = x[j], v[j], acc[j]
+            dacc = s.col[j]
+            a_new = ((1.0 - af) * dacc + af * s.S_acc[j, col] - am * s.S_a[j, col]) * inv
+            s.S_q[j, col] = s.Xq[d, col] + b_q * dacc
+            s.S_v[j, col] = s.Xv[d, col] + b_v * dacc
+            s.S_a[j, col] = a_new
+            s.S_acc[j, col] = dacc
+    return 0
+
+
+@njit(cache=True, fastmath={"contract"})
+def alpha_steps_sensitivity(system, c, newton, grid, istate, k_stop, x, v, a, acc, w, out_index, OUT_Q, OUT_V,
+                            OUT_A, s):
+    """alpha_steps, and after every converged step sensitivity_update; dq/dtheta at the stored rows
+    goes to s.OUT (full dofs, zero on the fixed ones)."""
+    k = istate[0]
+    while k <= k_stop:
+        status = solve_step(system, c, newton, k, grid[k], x, v, a, acc, w, istate)
+        if status != STEPS_DONE:
+            istate[0] = k
+            return status
+        finish_step(system, c, k, x, v, a, acc, w, out_index, OUT_Q, OUT_V, OUT_A)
+        if sensitivity_update(system, c, k, w, s, istate) != 0:
+            istate[0] = k
+            return STEPS_SINGULAR
         row = out_index[k]
         if row >= 0:
-            for j in range(w.q.shape[1]):
-                OUT_Q[row, j], OUT_V[row, j], OUT_A[row, j] = w.q[0, j], w.v[0, j], w.acc_full[0, j]
+            for j in range(x.shape[0]):
+                for col in range(s.S_q.shape[1]):
+                    s.OUT[row, system.free[j], col] = s.S_q[j, col]
         k += 1
     istate[0] = k
     return STEPS_DONE

@@ -1,0 +1,399 @@
+"""Pressures solved as the unknowns with the model in the loop (beyond the paper's Eq. 26-31).
+
+The paper's route prescribes every coordinate of a photographed shape and projects the resulting
+generalized forces onto the chambers; errors in the reconstructed stretch and thickness (the body's
+stiffest directions) then become large spurious forces that no pressure can produce, and the
+projection trades them against the bending the chambers really cause. Here the pressure is the
+unknown instead, and the model says what shape it makes:
+
+* **quasi-static fit**, per keyframe: the bounded chamber pressures p whose static equilibrium
+  q_eq(p) (gravity, supports, follower chamber loads) best matches what the photo observes,
+  min_p |W (q_eq(p) - q_photo)|^2 with W the residual map (node positions, optionally gradients
+  times the element length). Gauss-Newton / trust-region (scipy least_squares, bounds) with the exact
+  sensitivity dq_eq/dp = K^-1 K_ch q (pipeline.integrate.Equilibrium), continued from the previous
+  keyframe. A keyframe whose best misfit stays above the tolerance is reported unreachable, with a
+  reason when one is visible (a shortened centreline, a pressure on its bound).
+* **dynamic fit**: a schedule p(t), cubic B-splines in time per channel with p(0) the rest pressure,
+  bounded by the convex-hull property of the coefficients, such that the simulation with the
+  pressure alone (from rest) passes through the keyframes at their times; exact gradients by forward
+  sensitivities of the generalized-alpha scheme (integrate(..., pressure_sensitivity)); started from
+  the quasi-static answer; a weak curvature penalty keeps p(t) smooth where the keyframes leave it
+  free. Forward sensitivities were chosen over an adjoint because the parameters are few (tens) and
+  the residuals many, and over servo constraints because a photographed shape is more outputs than
+  there are channels (an over-determined fit, not a square one).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..ancf import Mesh, free_dofs
+from ..ancf.forces import BeamModel
+from ..errors import ConvergenceError
+from ..integrate import DynamicSolution, GeneralizedAlpha, Loads, integrate, interpolate_rows
+from ..integrate.static import Equilibrium
+from .layout import PressureLayout
+
+#: Default tolerance on a keyframe's RMS node misfit, as a fraction of L, above which the keyframe is
+#: reported unreachable (photos read to ~0.1-0.3 % of L; a misfit beyond 1 % is a shape the chambers
+#: cannot make, not noise).
+REACHABLE_FRACTION_OF_L = 0.01
+#: A centreline this much shorter than at rest (relative) is named as the reason of an unreachable
+#: keyframe: inflating chambers lengthen the body, they cannot shorten it.
+SHORTENING_NOTE = 0.005
+#: The dynamic fit steps at most this fraction of the shortest keyframe interval (and at least the
+#: plan's time step); the final check runs at the plan's step.
+FIT_STEPS_PER_INTERVAL = 50
+
+
+def residual_map(mesh: Mesh, support_dofs: NDArray, gradient_weight: float = 0.0) -> NDArray:
+    """W (n_r, n_dof): the node positions that are not held by a support, and (if gradient_weight > 0)
+    the gradients r_x, r_y times gradient_weight * element length (so every row is in m)."""
+    free = free_dofs(mesh.n_dof, support_dofs)
+    rows = [d for d in free if d % 6 < 2]
+    scale = [1.0] * len(rows)
+    if gradient_weight > 0:
+        grads = [d for d in free if d % 6 >= 2]
+        rows += grads
+        scale += [gradient_weight * mesh.element_length_m] * len(grads)
+    W = np.zeros((len(rows), mesh.n_dof))
+    W[np.arange(len(rows)), rows] = scale
+    return W
+
+
+def node_misfit(mesh: Mesh, q: NDArray, target: NDArray, support_dofs: NDArray) -> tuple[float, float]:
+    """(RMS, max) over the nodes off the supports of the position distance |r - r_target|, m."""
+    d = np.linalg.norm((q - target).reshape(-1, 6)[:, :2], axis=1)
+    held = {int(s) // 6 for s in support_dofs if int(s) % 6 < 2}
+    d = np.array([d[n] for n in range(mesh.n_nodes) if n not in held])
+    return (float(np.sqrt(np.mean(d ** 2))), float(d.max())) if d.size else (0.0, 0.0)
+
+
+def centreline_length(mesh: Mesh, q: NDArray, n: int = 400) -> float:
+    from ..ancf import position_at
+
+    x1 = np.linspace(0.0, mesh.length_m, n)
+    r = position_at(mesh, q, x1, np.zeros(n))
+    return float(np.sum(np.linalg.norm(np.diff(r, axis=0), axis=1)))
+
+
+# --- quasi-static ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class KeyframeFit:
+    """The quasi-static fit of one keyframe: pressures_pa (n_ch,), q (n_dof,) the equilibrium at them,
+    rms_m / max_m the node position misfit, reachable, note (why not, when known)."""
+
+    index: int
+    time_s: float
+    pressures_pa: NDArray
+    q: NDArray
+    rms_m: float
+    max_m: float
+    reachable: bool
+    note: str = ""
+    iterations: int = 0
+
+    def summary(self) -> dict:
+        return {"frame": self.index, "time_s": self.time_s, "pressures_pa": [float(p) for p in self.pressures_pa],
+                "rms_mm": 1e3 * self.rms_m, "max_mm": 1e3 * self.max_m, "reachable": self.reachable,
+                "note": self.note}
+
+
+def _bounds(lo: float | None, hi: float | None, n: int) -> tuple[NDArray, NDArray]:
+    return (np.full(n, -np.inf if lo is None else float(lo)), np.full(n, np.inf if hi is None else float(hi)))
+
+
+#: Starts are moved this fraction of the pressure scale inside the bounds: scipy's trust-region
+#: reflective method scales the gradient by the distance to a bound, so a start on the bound (p = 0 at
+#: rest) stalls there (seen: 22 iterations at 1e-10 Pa for a frame that needs 50 kPa).
+INTERIOR_FRACTION = 1e-3
+
+
+def _snap_to_bounds(x: NDArray, lo: NDArray, hi: NDArray, scale: float, cost) -> NDArray:
+    """x with every coordinate left within the start margin of a bound put on it, if that does not
+    raise the cost (the trust-region method approaches a bound without landing on it: 0.24 Pa for a
+    rest photo at p = 0)."""
+    margin = np.where(np.isfinite(hi - lo), INTERIOR_FRACTION * (hi - lo), INTERIOR_FRACTION * scale)
+    best, best_cost = x.copy(), cost(x)
+    for j in range(len(x)):
+        for bound in (lo[j], hi[j]):
+            if np.isfinite(bound) and 0.0 < abs(best[j] - bound) < margin[j]:
+                trial = best.copy()
+                trial[j] = bound
+                c = cost(trial)
+                if c <= best_cost:
+                    best, best_cost = trial, c
+    return best
+
+
+def _interior(x: NDArray, lo: NDArray, hi: NDArray, scale: float) -> NDArray:
+    margin = np.where(np.isfinite(hi - lo), INTERIOR_FRACTION * (hi - lo), INTERIOR_FRACTION * scale)
+    return np.minimum(np.maximum(x, lo + margin), hi - margin)
+
+
+def quasi_static_fit(
+    model: BeamModel,
+    support_dofs: NDArray,
+    layout: PressureLayout,
+    targets: NDArray,
+    times_s: NDArray,
+    W: NDArray,
+    min_pa: float | None = None,
+    max_pa: float | None = None,
+    reachable_tol_m: float | None = None,
+    max_iterations: int = 40,
+    indices: NDArray | None = None,
+) -> list[KeyframeFit]:
+    """Per keyframe k, p_k = argmin |W (q_eq(p) - targets[k])| in the bounds (module docstring).
+
+    targets (n_k, n_dof): the photographed nodal coordinates; W (n_r, n_dof) the residual map.
+    """
+    from scipy.optimize import least_squares
+
+    mesh = model.mesh
+    n_ch = len(layout.channel_names)
+    lo, hi = _bounds(min_pa, max_pa, n_ch)
+    tol = REACHABLE_FRACTION_OF_L * mesh.length_m if reachable_tol_m is None else float(reachable_tol_m)
+    eq = Equilibrium(model, support_dofs, layout.element_blocks)
+    rest_length = centreline_length(mesh, mesh.reference)
+    guess = eq.solve(np.clip(np.zeros(n_ch), lo, hi)).q
+    p = np.clip(np.zeros(n_ch), lo, hi)
+    scale = max(1.0, float(np.nanmax(np.abs(np.r_[lo, hi][np.isfinite(np.r_[lo, hi])]), initial=1e5)))
+    out = []
+    for k, target in enumerate(np.asarray(targets, dtype=float)):
+        state = {"q": guess, "p": None}
+
+        def equilibrium(pp):
+            if state["p"] is None or not np.array_equal(pp, state["p"]):
+                state["q"] = eq.solve(pp, guess=state["q"]).q
+                state["p"] = pp.copy()
+            return state["q"]
+
+        def fun(pp):
+            return W @ (equilibrium(pp) - target)
+
+        def jac(pp):
+            q = equilibrium(pp)
+            rhs = np.stack([K @ q for K in layout.matrices], axis=1)  # dQ/dp_ch = K_ch q
+            return W @ eq.sensitivity(q, pp, rhs)
+
+        p0 = _interior(p, lo, hi, scale)
+        try:
+            sol = least_squares(fun, p0, jac=jac, bounds=(lo, hi), method="trf", x_scale=scale, xtol=1e-12,
+                                ftol=1e-14, gtol=1e-14, max_nfev=max_iterations)
+        except ConvergenceError as exc:
+            raise ConvergenceError(f"quasi-static pressure fit of keyframe {k} (t = {times_s[k]:.4g} s): {exc}") from None
+        p = _snap_to_bounds(sol.x, lo, hi, scale, lambda pp: float(np.sum(fun(pp) ** 2)))
+        q = equilibrium(p)
+        rms, worst = node_misfit(mesh, q, target, support_dofs)
+        reachable = rms <= tol
+        note = ""
+        if not reachable:
+            reasons = []
+            shortening = 1.0 - centreline_length(mesh, target) / rest_length
+            if shortening > SHORTENING_NOTE:
+                reasons.append(f"the photo's centreline is {100 * shortening:.1f} % shorter than at rest, and "
+                               "inflating chambers lengthen the body")
+            at_bound = [name for name, pc, l, h in zip(layout.channel_names, p, lo, hi)
+                        if np.isfinite(h) and pc >= h - 1e-6 * max(abs(h), 1.0)]
+            if at_bound:
+                reasons.append(f"channel(s) {', '.join(at_bound)} at max_pa")
+            note = "; ".join(reasons) or "the chambers cannot make this shape"
+        out.append(KeyframeFit(int(k if indices is None else indices[k]), float(times_s[k]), p.copy(), q.copy(),
+                               rms, worst, bool(reachable), note, int(sol.nfev)))
+        guess = q
+    return out
+
+
+# --- dynamic ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ScheduleFit:
+    """The dynamic fit: p(t) = sum_j coefficients[ch, j] N_j(t) (cubic B-splines on knots, s).
+
+    simulation: the pressure-only run on the fit's step grid from the rest equilibrium; keyframe_q
+    (n_k, n_dof) its state at the keyframe times; iterations (function evaluations), cost (half the
+    squared residual), message from the optimizer.
+    """
+
+    knots: NDArray
+    coefficients: NDArray
+    keyframe_q: NDArray
+    simulation: DynamicSolution = field(repr=False)
+    iterations: int = 0
+    cost: float = math.nan
+    message: str = ""
+    #: (n_th, n_th) covariance of the free coefficients (linearized least squares, the residual's own
+    #: RMS as the noise level), for the pressure's standard deviation
+    covariance: NDArray | None = field(default=None, repr=False)
+
+    def pressures(self, times_s: NDArray) -> NDArray:
+        """p (n_t, n_ch) at any times in [0, T] (held at the ends)."""
+        basis = _basis(self.knots, np.clip(np.asarray(times_s, float), self.knots[0], self.knots[-1]))
+        return basis @ self.coefficients.T
+
+    def pressure_std(self, times_s: NDArray) -> NDArray:
+        """The standard deviation (n_t, n_ch) of p(t) implied by the fit's Jacobian and residual: how
+        well the photos determine the pressure at each time (large where no later photo sees it)."""
+        n_ch, n_b = self.coefficients.shape
+        basis = _basis(self.knots, np.clip(np.asarray(times_s, float), self.knots[0], self.knots[-1]))[:, 1:]
+        if self.covariance is None:
+            return np.full((len(basis), n_ch), np.nan)
+        out = np.empty((len(basis), n_ch))
+        free_b = n_b - 1
+        for ch in range(n_ch):
+            C = self.covariance[ch * free_b:(ch + 1) * free_b, ch * free_b:(ch + 1) * free_b]
+            out[:, ch] = np.sqrt(np.maximum(np.einsum("tj,jk,tk->t", basis, C, basis), 0.0))
+        return out
+
+
+def _knots(times_s: NDArray, per_interval: int) -> NDArray:
+    """Clamped cubic knot vector with per_interval pieces between consecutive keyframe times."""
+    interior = [times_s[0]]
+    for a, b in zip(times_s[:-1], times_s[1:]):
+        interior += list(np.linspace(a, b, per_interval + 1)[1:])
+    interior = np.array(interior)
+    return np.r_[[interior[0]] * 3, interior, [interior[-1]] * 3]
+
+
+def _basis(knots: NDArray, t: NDArray) -> NDArray:
+    """Cubic B-spline basis values (n_t, n_basis)."""
+    from scipy.interpolate import BSpline
+
+    return BSpline.design_matrix(np.asarray(t, float), knots, 3).toarray()
+
+
+def dynamic_fit(
+    model: BeamModel,
+    support_dofs: NDArray,
+    layout: PressureLayout,
+    key_times_s: NDArray,
+    targets: NDArray,
+    W: NDArray,
+    static: list[KeyframeFit],
+    step_s: float,
+    min_pa: float | None = None,
+    max_pa: float | None = None,
+    knots_per_interval: int = 3,
+    smoothness: float = 1e-3,
+    max_iterations: int = 40,
+    rho_inf: float = 0.5,
+    damping: bool = True,
+) -> ScheduleFit:
+    """The schedule p(t) whose pressure-only simulation passes through the keyframes (docstring)."""
+    from scipy.optimize import least_squares
+
+    mesh = model.mesh
+    key_times_s = np.asarray(key_times_s, float)
+    T = float(key_times_s[-1])
+    n_ch = len(layout.channel_names)
+    shortest = float(np.min(np.diff(key_times_s)))
+    dt = max(step_s, shortest / FIT_STEPS_PER_INTERVAL)
+    n_steps = max(1, int(math.ceil(T / dt - 1e-9)))
+    dt = T / n_steps
+    grid = np.arange(n_steps + 1) * dt
+    knots = _knots(key_times_s, knots_per_interval)
+    B = _basis(knots, grid)  # (n_steps + 1, n_b)
+    n_b = B.shape[1]
+    lo, hi = _bounds(min_pa, max_pa, n_ch)
+    p_rest = np.clip(static[0].pressures_pa, lo, hi)
+    q_rest = Equilibrium(model, support_dofs, layout.element_blocks).solve(p_rest, guess=static[0].q).q
+    # p(0) = the first coefficient (clamped knots): fixed at the rest pressure; the others are free
+    free_b = n_b - 1
+    dP = np.zeros((n_steps + 1, n_ch, n_ch * free_b))
+    for ch in range(n_ch):
+        dP[:, ch, ch * free_b:(ch + 1) * free_b] = B[:, 1:]
+    # where the keyframes fall on the grid: linear interpolation between the two neighbouring steps
+    k_lo = np.clip(np.floor(key_times_s / dt + 1e-9).astype(int), 0, n_steps - 1)
+    w_hi = np.clip(key_times_s / dt - k_lo, 0.0, 1.0)
+    targets = np.asarray(targets, float)
+    p_scale = max(float(np.max(np.abs([f.pressures_pa for f in static]))), 1e3)
+    second = np.diff(np.eye(n_b), 2, axis=0)  # (n_b - 2, n_b) second differences of the coefficients
+    smooth_rows = math.sqrt(smoothness) * mesh.length_m / p_scale * second
+
+    def coefficients(theta):
+        c = np.empty((n_ch, n_b))
+        c[:, 0] = p_rest
+        c[:, 1:] = theta.reshape(n_ch, free_b)
+        return c
+
+    cache: dict = {}
+
+    def simulate(theta, sensitivity: bool):
+        key = (theta.tobytes(), sensitivity)
+        if key not in cache:
+            c = coefficients(theta)
+            loads = Loads(pressure_times_s=grid, pressures_pa=B @ c.T, chamber_blocks=layout.element_blocks)
+            cache.clear()
+            cache[key] = integrate(model, q_rest, np.zeros(mesh.n_dof), T, dt, support_dofs, loads=loads, damping=damping,
+                                   scheme=GeneralizedAlpha(rho_inf), pressure_sensitivity=dP if sensitivity else None)
+            if sensitivity:
+                cache[(theta.tobytes(), False)] = cache[key]
+        return cache[key]
+
+    def at_keyframes(rows):
+        return rows[k_lo] * (1 - w_hi)[:, None] + rows[k_lo + 1] * w_hi[:, None] if rows.ndim == 2 else \
+            rows[k_lo] * (1 - w_hi)[:, None, None] + rows[k_lo + 1] * w_hi[:, None, None]
+
+    def fun(theta):
+        sim = simulate(theta, False)
+        q_key = at_keyframes(sim.q)[1:]
+        r_fit = np.einsum("rd,kd->kr", W, q_key - targets[1:]).ravel()
+        r_smooth = (smooth_rows @ coefficients(theta).T).T.ravel()
+        return np.r_[r_fit, r_smooth]
+
+    def jac(theta):
+        sim = simulate(theta, True)
+        S = at_keyframes(sim.sensitivity)[1:]  # (n_k - 1, n_dof, n_th)
+        J_fit = np.einsum("rd,kdm->krm", W, S).reshape(-1, theta.size)
+        J_smooth = np.zeros((n_ch * smooth_rows.shape[0], theta.size))
+        for ch in range(n_ch):
+            J_smooth[ch * smooth_rows.shape[0]:(ch + 1) * smooth_rows.shape[0], ch * free_b:(ch + 1) * free_b] = \
+                smooth_rows[:, 1:]
+        return np.r_[J_fit, J_smooth]
+
+    # start: the spline through the quasi-static keyframe pressures (least squares with the curvature
+    # penalty, for the coefficients a keyframe does not pin)
+    Bk = _basis(knots, key_times_s)
+    theta0 = []
+    for ch in range(n_ch):
+        pk = np.array([f.pressures_pa[ch] for f in static])
+        A = np.r_[Bk[:, 1:], 1e-3 * second[:, 1:]]
+        b = np.r_[pk - Bk[:, 0] * p_rest[ch], -1e-3 * second[:, 0] * p_rest[ch]]
+        theta0.append(np.linalg.lstsq(A, b, rcond=None)[0])
+    theta0 = _interior(np.concatenate(theta0), np.repeat(lo, free_b), np.repeat(hi, free_b), p_scale)
+    try:
+        sol = least_squares(fun, theta0, jac=jac, bounds=(np.repeat(lo, free_b), np.repeat(hi, free_b)), method="trf",
+                            x_scale=p_scale, xtol=1e-10, ftol=1e-12, gtol=1e-12, max_nfev=max_iterations)
+    except ConvergenceError as exc:
+        raise ConvergenceError(f"dynamic pressure fit: a trial schedule could not be simulated ({exc})") from None
+    sim = simulate(sol.x, False)
+    n_fit = W.shape[0] * (len(key_times_s) - 1)
+    sigma2 = float(np.sum(sol.fun[:n_fit] ** 2)) / max(n_fit - sol.x.size, 1)  # residual variance, m^2
+    JtJ = sol.jac.T @ sol.jac
+    try:
+        covariance = sigma2 * np.linalg.pinv(JtJ, rcond=1e-12)
+    except np.linalg.LinAlgError:
+        covariance = None
+    return ScheduleFit(knots, coefficients(sol.x), at_keyframes(sim.q), sim, int(sol.nfev), float(sol.cost),
+                       str(sol.message), covariance)
+
+
+def schedule_from_keyframes(static: list[KeyframeFit], times_s: NDArray) -> NDArray:
+    """The quasi-static answer as a schedule: the keyframe pressures, joined by monotone cubic pieces
+    (PCHIP: no overshoot between photos), (n_t, n_ch)."""
+    from scipy.interpolate import PchipInterpolator
+
+    t_key = np.array([f.time_s for f in static])
+    p_key = np.array([f.pressures_pa for f in static])
+    if len(t_key) == 1:
+        return np.repeat(p_key, len(times_s), axis=0)
+    return PchipInterpolator(t_key, p_key, axis=0, extrapolate=False)(np.clip(times_s, t_key[0], t_key[-1]))
+
+
+def keyframe_rows(times_s: NDArray, q: NDArray, key_times_s: NDArray) -> NDArray:
+    """States (n_k, n_dof) at the keyframe times, linear between the rows of a run (times_s, q)."""
+    return interpolate_rows(times_s, q, key_times_s)

@@ -1,0 +1,64 @@
+"""The pressure stage's files: pressure.csv, pressure.json and the figures (written atomically)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .. import atomic
+from .stage import PressureResult, pressure_summary
+
+
+def pressure_csv_text(result: PressureResult) -> str:
+    """CSV with header ``time_s,<channel>_pa,...`` and one row per time sample."""
+    header = ",".join(["time_s"] + [f"{name}_pa" for name in result.channel_names])
+    data = np.column_stack([result.times_s, result.pressures_pa])
+    rows = [",".join(f"{v:.10g}" for v in row) for row in data]
+    return "\n".join([header] + rows) + "\n"
+
+
+def write_pressure_outputs(result: PressureResult, out_dir: Path, figures: str = "png") -> dict:
+    """Write pressure.csv, pressure.json and the figures ("png", "svg", "pdf" or "none") into out_dir
+    (atomically); return the summary figures."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(out / "pressure.csv", pressure_csv_text(result))
+    summary = pressure_summary(result)
+    meta = {
+        "channels": list(result.channel_names),
+        "units": "Pa",
+        "time_units": "s",
+        "mode": result.mode,
+        "weighting": result.weighting,
+        "bounds": result.bounds,
+        "sample_rate_hz": result.sample_rate_hz,
+        "n_samples": int(len(result.times_s)),
+        "layout": result.layout,
+        "residual_definition": "|Q_sd - beta p| / |Q_sd| per sample (weighting compliance: |S K^-1 (Q_sd - beta p)| / |S K^-1 Q_sd|); pressure_residual = ratio of norms over the run",
+        "sign_convention": "chambers: p > 0 inflates the cavity; face patches: p > 0 pushes into the body",
+        "forward_message": result.forward_message,
+        **summary,
+    }
+    atomic.write_text(out / "pressure.json", json.dumps(meta, indent=2) + "\n")
+    files = ["pressure.csv", "pressure.json"]
+    if figures != "none":
+        from .. import figures as fg
+
+        with fg.FigureWriter(out, figures) as writer:
+            made = [
+                writer.save(fg.pressure_schedule(result.times_s, result.pressures_pa, result.channel_names,
+                                                 result.bounds, result.mode), "pressure"),
+                writer.save(fg.series_plot(result.times_s, result.residual, "|Q_sd - beta p| / |Q_sd| (-)",
+                                           "Share of the generalized force left unexplained "
+                                           f"(run: {result.pressure_residual:.3g})"), "pressure_residual"),
+            ]
+            if result.position_error_m is not None:
+                made.append(writer.save(fg.series_plot(result.forward_times_s, result.position_error_m,
+                                                       "max node position error (mm)",
+                                                       "Forward simulation with the pressure alone vs the desired "
+                                                       "motion", scale=1e3), "pressure_tracking"))
+        files += [f.name for f in made]
+    summary["pressure_files"] = files
+    return summary

@@ -1,0 +1,330 @@
+"""The pressure stage: the schedule of chamber pressures for a planned motion, and its check by a
+forward simulation with the pressure alone.
+
+Two methods (plan ``pressure.method``): ``project`` is the paper's route (Eq. 19, 26-31; module
+projection): match the inverse dynamics' generalized actuation forces at every sample. ``fit`` (module
+fit) solves for the pressures with the model in the loop, so that the body driven by them passes
+through the photographed keyframes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..ancf import free_dofs, node_errors
+from ..ancf.forces import BeamModel
+from ..artifacts import ActuationForces, Keyframes
+from ..errors import ConvergenceError
+from ..integrate import GeneralizedAlpha, Loads, integrate, interpolate_rows
+from ..record import NULL_RECORDER
+from .layout import PressureLayout, _field, build_layout
+from .projection import bounded_pressures, compliance_weighting, least_squares_pressures, relative_residual
+
+#: Default number of forward-check steps over the run when no step is given.
+DEFAULT_FORWARD_STEPS = 200
+
+
+@dataclass(frozen=True)
+class PressureResult:
+    """Pressure schedule and how well it explains and produces the desired motion.
+
+    times_s (n_t,); pressures_pa (n_t, n_ch) in Pa. method project: residual (n_t,) =
+    |Q_sd - beta p| / |Q_sd|, pressure_residual = sqrt(sum_t |Q_sd - beta p|^2 / sum_t |Q_sd|^2)
+    (ratio of norms over the run), residual_rms = RMS over time of residual. method fit: residual is
+    empty, pressure_residual = the share of the photographed displacement (from the rest keyframe) that
+    the fitted schedule's simulation leaves unexplained at the keyframes, keyframes = the quasi-static
+    fit of every keyframe (KeyframeFit.summary), fit_info = how the dynamic fit ended.
+    Forward check with the pressure alone: forward_times_s (n_f,), forward_q (n_f, n_dof),
+    position_error_m (n_f,) = max over nodes of |r - r_planned|, pressure_tracking_error_m = its
+    maximum, final_error_m at t = T, max_gradient_error = max |r_x - r_x,planned|, |r_y - r_y,planned|
+    over nodes and time (dimensionless), keyframe_error_m = max node distance from the photographed
+    shapes at the keyframe times. NaN if skipped.
+    """
+
+    times_s: NDArray
+    channel_names: tuple[str, ...]
+    pressures_pa: NDArray
+    mode: str
+    bounds: dict
+    sample_rate_hz: float
+    residual: NDArray
+    pressure_residual: float
+    residual_rms: float
+    free_pressures_pa: NDArray  # (n_t, n_ch) unbounded least-squares solution
+    layout: list = field(default_factory=list)
+    weighting: str = "euclidean"  # the least-squares norm: euclidean (Eq. 29) or compliance
+    forward_times_s: NDArray | None = None
+    forward_q: NDArray | None = None
+    position_error_m: NDArray | None = None
+    pressure_tracking_error_m: float = math.nan
+    final_error_m: float = math.nan
+    max_gradient_error: float = math.nan
+    forward_message: str = ""
+    method: str = "project"
+    keyframe_times_s: NDArray | None = None
+    keyframe_error_m: float = math.nan
+    keyframes: list = field(default_factory=list)
+    fit_info: dict = field(default_factory=dict)
+
+    @property
+    def unreachable_keyframes(self) -> list[int]:
+        return [k["frame"] for k in self.keyframes if not k["reachable"]]
+
+    @property
+    def max_pressure_pa(self) -> float:
+        return float(np.max(np.abs(self.pressures_pa))) if self.pressures_pa.size else 0.0
+
+
+def forward_pressure_only(
+    model: BeamModel,
+    layout: PressureLayout,
+    support_dofs: NDArray,
+    times_s: NDArray,
+    pressures_pa: NDArray,
+    q0: NDArray,
+    v0: NDArray,
+    dt_s: float,
+    gravity: bool = True,
+    damping: bool = True,
+    rho_inf: float = 0.5,
+    progress: Callable[[float], None] | None = None,
+):
+    """Simulate the body driven by the pressure schedule alone (and held at its supports).
+
+    The pressure is interpolated linearly in time; the pressure force is the follower load
+    sum p_ch(t) K_ch q (pipeline.integrate, compiled). Returns a DynamicSolution on t0 + k dt.
+    """
+    t0 = float(times_s[0])
+    duration = float(times_s[-1] - t0)
+    n_steps = max(1, int(round(duration / dt_s)))
+    loads = Loads(pressure_times_s=np.asarray(times_s, float) - t0, pressures_pa=pressures_pa,
+                  chamber_blocks=layout.element_blocks)
+    return integrate(
+        model, q0, v0, n_steps * (duration / n_steps), duration / n_steps, support_dofs, loads=loads,
+        damping=damping, gravity=gravity, scheme=GeneralizedAlpha(rho_inf=rho_inf), progress=progress,
+    )
+
+
+def _check_bounds(section: Any) -> tuple:
+    min_pa, max_pa = _field(section, "min_pa"), _field(section, "max_pa")
+    rate = _field(section, "max_rate_pa_s")
+    if min_pa is not None and max_pa is not None and not float(max_pa) >= float(min_pa):
+        raise ValueError(f"pressure.max_pa ({max_pa}) must be >= pressure.min_pa ({min_pa})")
+    if rate is not None and not float(rate) > 0:
+        raise ValueError(f"pressure.max_rate_pa_s must be positive, got {rate}")
+    return min_pa, max_pa, rate
+
+
+def _project(model: BeamModel, support: NDArray, actuation: ActuationForces, layout: PressureLayout, section: Any):
+    """The paper's route (Eq. 19, 26-31): least squares of the actuation forces at every sample."""
+    mesh = model.mesh
+    times = np.asarray(actuation.times_s, float)
+    q = np.asarray(actuation.q, float)
+    free = free_dofs(mesh.n_dof, support)
+    force = np.asarray(actuation.actuation, float)[:, free]  # Q_sd (n_t, n_d), Eq. 19
+    beta = layout.columns(q)[:, free, :]  # (n_t, n_d, n_ch)
+    min_pa, max_pa, rate = _check_bounds(section)
+    weighting = _field(section, "weighting", "euclidean")
+    if weighting not in ("euclidean", "compliance"):
+        raise ValueError(f"pressure.weighting must be 'euclidean' or 'compliance', got {weighting!r}")
+    A, b = beta, force
+    if weighting == "compliance":
+        W = compliance_weighting(model, q, free)
+        A, b = W @ beta, np.einsum("tpd,td->tp", W, force)
+    p_free = least_squares_pressures(A, b)
+    if min_pa is None and max_pa is None and rate is None:
+        p = p_free
+    else:
+        p = bounded_pressures(A, b, times, min_pa, max_pa, rate, free_solution=p_free)
+    # the residual in the norm of the fit: the force (euclidean) or the displacement (compliance)
+    residual, unexplained = relative_residual(A, p, b)
+    total = float(np.sum(b**2))
+    overall = math.sqrt(float(np.sum(unexplained**2)) / total) if total > 0 else 0.0
+    return p, dict(residual=residual, pressure_residual=overall, residual_rms=float(np.sqrt(np.mean(residual**2))),
+                   free_pressures_pa=p_free, weighting=weighting, method="project")
+
+
+def _fit(model: BeamModel, support: NDArray, actuation: ActuationForces, layout: PressureLayout, section: Any,
+         keyframes: Keyframes, step_s: float, rho_inf: float, damping: bool, recorder):
+    """Pressures as the unknowns (module fit): quasi-static per keyframe, then the dynamic schedule."""
+    from .fit import (REACHABLE_FRACTION_OF_L, dynamic_fit, node_misfit, quasi_static_fit, residual_map,
+                      schedule_from_keyframes)
+
+    mesh = model.mesh
+    times = np.asarray(actuation.times_s, float)
+    opts = _field(section, "fit")
+    min_pa, max_pa, rate = _check_bounds(section)
+    W = residual_map(mesh, support, float(_field(opts, "gradient_weight", 0.0)))
+    if _field(opts, "fit_to", "positions") == "points":
+        raise ValueError("pressure.fit.fit_to: points needs the point metric in shapes.json, which this "
+                         "version of msc reconstruct does not write; use fit_to: positions")
+    static = quasi_static_fit(model, support, layout, keyframes.q, keyframes.times_s, W, min_pa, max_pa,
+                              _field(opts, "reachable_tolerance_m"), int(_field(opts, "max_iterations", 40)),
+                              keyframes.frames)
+    for f in static:
+        recorder.values("pressure/keyframe_fit", f.summary(), time_s=f.time_s)
+    info: dict[str, Any] = {"dynamic": False}
+    start = static[0].q
+    report = [f.summary() for f in static]
+    if bool(_field(opts, "dynamic", True)) and len(keyframes.times_s) >= 2:
+        sched = dynamic_fit(model, support, layout, keyframes.times_s, keyframes.q, W, static, step_s, min_pa, max_pa,
+                            int(_field(opts, "knots_per_interval", 3)), float(_field(opts, "smoothness", 1e-3)),
+                            int(_field(opts, "max_iterations", 40)), rho_inf, damping)
+        p = sched.pressures(times)
+        start = sched.simulation.q[0]
+        info = {"dynamic": True, "evaluations": sched.iterations, "cost": sched.cost, "message": sched.message,
+                "fit_step_s": float(sched.simulation.t[1] - sched.simulation.t[0]), "knots_s": sched.knots.tolist()}
+        # the verdict of a keyframe is the schedule's: its simulation against the photo (the quasi-static
+        # misfit of a photo taken in motion says nothing about the dynamic schedule)
+        tol = REACHABLE_FRACTION_OF_L * mesh.length_m if _field(opts, "reachable_tolerance_m") is None \
+            else float(_field(opts, "reachable_tolerance_m"))
+        p_key, p_std = sched.pressures(keyframes.times_s), sched.pressure_std(keyframes.times_s)
+        for k, row in enumerate(report):
+            rms, worst = node_misfit(mesh, sched.keyframe_q[k], keyframes.q[k], support)
+            row.update(quasi_static_pressures_pa=row["pressures_pa"], quasi_static_rms_mm=row["rms_mm"],
+                       pressures_pa=[float(x) for x in p_key[k]], pressure_std_pa=[float(x) for x in p_std[k]],
+                       rms_mm=1e3 * rms, max_mm=1e3 * worst, reachable=bool(rms <= tol))
+            if row["reachable"]:
+                row["note"] = ""
+            elif not row["note"]:
+                row["note"] = "the schedule cannot pass through this shape"
+    else:
+        p = schedule_from_keyframes(static, times)
+    lo = -np.inf if min_pa is None else float(min_pa)
+    hi = np.inf if max_pa is None else float(max_pa)
+    p = np.clip(p, lo, hi)
+    return p, dict(residual=np.zeros(0), residual_rms=math.nan, free_pressures_pa=p.copy(), weighting="fit",
+                   method="fit", keyframes=report, fit_info=info), start
+
+
+def pressure_stage(
+    model: BeamModel,
+    support_dofs: ArrayLike,
+    actuation: ActuationForces,
+    section: Any,
+    recorder=NULL_RECORDER,
+    progress: Callable[[str, float], None] | None = None,
+    *,
+    forward_dt_s: float | None = None,
+    gravity: bool = True,
+    damping: bool = True,
+    rho_inf: float = 0.5,
+    method: str = "project",
+    keyframes: Keyframes | None = None,
+) -> PressureResult:
+    """The pressure schedule for the planned motion, by the paper's projection (method project) or by
+    the fit with the model in the loop (method fit, needs the keyframes), and its forward check with
+    the pressure alone.
+
+    section: any object with the PressureSection fields (mode, chambers, points, min_pa, max_pa,
+    max_rate_pa_s, forward_check, weighting, fit). progress(stage, fraction), as in pipeline.run, is
+    called during the forward check with stage "pressure". forward_dt_s: step of the pressure-only
+    forward simulation (default: the run's duration / 200, or ``section.forward_dt_s`` if present).
+    gravity/damping: as in the inverse dynamics (the model's gravity vector is used when gravity is on).
+    """
+    mesh = model.mesh
+    with recorder.stage("pressure"):
+        support = np.asarray(support_dofs, dtype=int)
+        layout = build_layout(mesh, section)
+        times = np.asarray(actuation.times_s, float)
+        q = np.asarray(actuation.q, float)
+        if q.shape != (len(times), mesh.n_dof) or actuation.actuation.shape != q.shape:
+            raise ValueError(
+                f"actuation forces do not match the body: q {q.shape}, Q_ca {actuation.actuation.shape}, "
+                f"expected ({len(times)}, {mesh.n_dof}); run the inverse dynamics with the same mesh"
+            )
+        q0, v0 = q[0], np.asarray(actuation.qdot[0], float)
+        if method == "fit":
+            if keyframes is None:
+                raise ValueError("pressure.method fit needs the photographed keyframes (a keyframe motion)")
+            step = forward_dt_s or (times[-1] - times[0]) / DEFAULT_FORWARD_STEPS
+            p, extra, q0 = _fit(model, support, actuation, layout, section, keyframes, float(step), rho_inf, damping,
+                                recorder)
+            v0 = np.zeros_like(v0)  # the fitted schedule starts from rest in its equilibrium
+        elif method == "project":
+            p, extra = _project(model, support, actuation, layout, section)
+        else:
+            raise ValueError(f"pressure.method must be 'fit' or 'project', got {method!r}")
+        min_pa, max_pa, rate = _check_bounds(section)
+        dts = np.diff(times)
+        rate_hz = float(1.0 / np.median(dts)) if len(dts) else 0.0
+        recorder.series("pressure/channels", times, p, list(layout.channel_names))
+        if extra["residual"].size:
+            recorder.series("pressure/residual", times, extra["residual"], ["residual"])
+        recorder.values("pressure/layout", {"mode": layout.mode, "channels": list(layout.channel_names),
+                                            "layout": layout.description, "method": method})
+
+        fwd: dict[str, Any] = {}
+        if bool(_field(section, "forward_check", True)) and len(times) > 1:
+            dt = forward_dt_s or _field(section, "forward_dt_s") or (times[-1] - times[0]) / DEFAULT_FORWARD_STEPS
+            duration = float(times[-1] - times[0])
+            tick = None if progress is None else (lambda t: progress("pressure", min(1.0, t / duration)))
+            try:
+                sol = forward_pressure_only(model, layout, support, times, p, q0, v0, float(dt), gravity=gravity,
+                                            damping=damping, rho_inf=rho_inf, progress=tick)
+                t_f = times[0] + sol.t
+                desired = interpolate_rows(times, q, t_f)
+                pos_err, grad_err = (e.max(axis=1) for e in node_errors(mesh.n_nodes, sol.q, desired))
+                fwd = dict(
+                    forward_times_s=t_f, forward_q=sol.q, position_error_m=pos_err,
+                    pressure_tracking_error_m=float(pos_err.max()), final_error_m=float(pos_err[-1]),
+                    max_gradient_error=float(grad_err.max()),
+                )
+                recorder.series("pressure/tracking_error_m", t_f, pos_err, ["max_node_position_error_m"])
+                if keyframes is not None:
+                    q_key = interpolate_rows(t_f, sol.q, keyframes.times_s)
+                    key_err = node_errors(mesh.n_nodes, q_key, keyframes.q)[0].max(axis=1)
+                    fwd["keyframe_error_m"] = float(key_err.max())
+                    fwd["keyframe_times_s"] = np.asarray(keyframes.times_s, float)
+                    recorder.series("pressure/keyframe_error_m", keyframes.times_s, key_err, ["max_node_distance_m"])
+                    if method == "fit":
+                        moved = np.linalg.norm((keyframes.q - keyframes.q[0]).reshape(len(q_key), -1, 6)[:, :, :2])
+                        missed = np.linalg.norm((q_key - keyframes.q).reshape(len(q_key), -1, 6)[:, :, :2])
+                        extra["pressure_residual"] = float(missed / moved) if moved > 0 else 0.0
+            except ConvergenceError as exc:
+                fwd = dict(forward_message=f"the pressure-only forward simulation failed: {exc}")
+                recorder.text("pressure/forward", fwd["forward_message"], level="warning")
+        extra.setdefault("pressure_residual", math.nan)
+        result = PressureResult(
+            times_s=times, channel_names=layout.channel_names, pressures_pa=p, mode=layout.mode,
+            bounds={"min_pa": min_pa, "max_pa": max_pa, "max_rate_pa_s": rate}, sample_rate_hz=rate_hz,
+            layout=layout.description, **extra, **fwd,
+        )
+        for k in result.unreachable_keyframes:
+            note = next(f["note"] for f in result.keyframes if f["frame"] == k)
+            recorder.text("pressure/keyframe_fit", f"keyframe {k} is not reachable by the chambers: {note}", level="warning")
+        recorder.values("pressure/summary", pressure_summary(result))
+    return result
+
+
+def pressure_summary(result: PressureResult) -> dict:
+    """The figures that go into summary.json (JSON-able; NaN becomes None)."""
+
+    def num(x: float) -> float | None:
+        return None if x is None or not math.isfinite(x) else float(x)
+
+    p = result.pressures_pa
+    return {
+        "max_pressure_pa": num(result.max_pressure_pa),
+        "min_pressure_pa": num(float(p.min())) if p.size else None,
+        "pressure_residual": num(result.pressure_residual),
+        "pressure_residual_rms": num(result.residual_rms),
+        "pressure_tracking_error_m": num(result.pressure_tracking_error_m),
+        "pressure_final_error_m": num(result.final_error_m),
+        "pressure_gradient_error": num(result.max_gradient_error),
+        "pressure_mode": result.mode,
+        "pressure_method": result.method,
+        "pressure_weighting": result.weighting,
+        "pressure_channels": list(result.channel_names),
+        "keyframe_error_m": num(result.keyframe_error_m),
+        "keyframe_times_s": None if result.keyframe_times_s is None else [float(t) for t in result.keyframe_times_s],
+        "keyframe_fit": result.keyframes,
+        "unreachable_keyframes": result.unreachable_keyframes,
+        "pressure_fit": result.fit_info,
+    }
