@@ -32,10 +32,14 @@ shapes.json (``write_shapes`` / ``read_shapes``)::
                  "rms_residual_m": 1e-5, "max_residual_m": 3e-5, "method": "least_squares",
                  "image": "frame_000.png", "coverage": 0.999,              # photos only, optional
                  "columns": {"pressure_pa": 0.0}}],                        # extra frames.csv columns, optional
+     "gravity_direction": [gx, gy],                                         # optional, a unit vector
      "warnings": ["..."]}                                                   # optional
 
-The optional fields are ignored by ``read_shapes`` (files without them read as before);
-``read_frame_columns`` returns the ``columns``.
+``gravity_direction`` is "down" in the shapes' world frame (from photos: the image's downward direction
+for a level camera; the world x axis is the rest body's tangent at the fixed end, which a sagging rest
+body tilts from the image rows). ``read_shapes`` returns it as ``NodalFrames.gravity_direction`` (None in
+files without it); the other optional fields are ignored by ``read_shapes`` (files without them read as
+before); ``read_frame_columns`` returns the ``columns``.
 
 Nodes are listed from the fixed end (node 1 in the paper) to the free end; r_x = dr/dx1, r_y = dr/dx2.
 All writes are atomic (temporary file in the same folder, then os.replace).
@@ -54,6 +58,7 @@ import numpy as np
 
 from .artifacts import NodalFrames, PointCloud
 from .atomic import write_text
+from .errors import InputError
 
 POINTCLOUD_SCHEMA = "msc.pointcloud/1"
 SHAPES_SCHEMA = "msc.shapes/1"
@@ -61,7 +66,7 @@ COORDINATE_ORDER = ["x", "y", "r_x1", "r_x2", "r_y1", "r_y2"]
 CSV_COLUMNS = ["frame", "time", "x1", "x2", "X", "Y"]
 
 
-class InputFileError(ValueError):
+class InputFileError(InputError):
     """A point file or shapes file that cannot be used; the message names the file and the field/line."""
 
 
@@ -383,6 +388,8 @@ def shapes_document(frames: NodalFrames, source: str = "", frame_info: Sequence[
         "method": frames.method,
         "frames": entries,
     }
+    if frames.gravity_direction is not None:
+        doc["gravity_direction"] = [float(v) for v in frames.gravity_direction]
     if warnings:
         doc["warnings"] = [str(w) for w in warnings]
     return doc
@@ -487,4 +494,18 @@ def read_shapes(path: Path | str) -> NodalFrames:
     method = methods.pop() if len(methods) == 1 else "mixed"
     return NodalFrames(times_a, np.array(q), n_el, length, height, width,
                        None if any(v is None for v in rms) else np.array(rms),
-                       None if any(v is None for v in peak) else np.array(peak), method or "")
+                       None if any(v is None for v in peak) else np.array(peak), method or "",
+                       _gravity_direction(path, doc))
+
+
+def _gravity_direction(path: Path, doc: dict) -> np.ndarray | None:
+    """The optional top-level gravity_direction of a shapes.json: two finite numbers, not both zero."""
+    value = doc.get("gravity_direction")
+    if value is None:
+        return None
+    ok = (isinstance(value, list) and len(value) == 2
+          and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value))
+    if not ok or math.hypot(*value) == 0.0:
+        raise InputFileError(f"{path}: field gravity_direction must be two finite numbers [gx, gy], not both zero "
+                             f"(the downward direction in the shapes' frame), got {value!r}")
+    return np.array(value, float)

@@ -64,9 +64,11 @@ def test_quarter_circle_from_photos(name, frame):
     0.5, 2.3, 5.6, 6.3 degrees at node 9 for t = 2, 4, 6, 8 ms, which a photo shows only as a sub-pixel
     S-bend inside each element. There the reference is the analytic tangent of the Eq. 33 position
     field, with r_y normal to it (a photo shows no shear); it is itself approximate by that S-bend.
-    Every node, the end nodes included, within 1 degree at t = 0, 2, 4, 10 ms (measured up to 0.68, node 9
-    at t = 2 ms; 0.31 / 0.45 at t = 10 ms, PNG / JPEG, where the reference is exact); within 2.2 degrees at
-    t = 6, 8 ms (measured up to 1.9, node 9, t = 6 ms, JPEG). The end nodes need the points weighted by the
+    Every node, the end nodes included, within 1 degree at t = 0, 2, 4, 10 ms (measured up to 0.71, node 9
+    at t = 10 ms, JPEG, where the reference is exact); within 2.2 degrees at t = 6, 8 ms (measured up to
+    1.22, node 9, t = 6 ms, PNG; it was 2.1 before the growth re-centred on the local half level). The
+    free end keeps the line's own direction: its drawn face is square to the paper's r_x, not to this
+    reference (docs/extract.md, centreline step 6). The end nodes need the points weighted by the
     material area they stand for (a bent body's inner side is sampled densely): unweighted they were 0.8-1.2
     degrees off at t = 10 ms.
     """
@@ -93,15 +95,17 @@ def test_quarter_circle_from_photos(name, frame):
 def test_tapered_beam_gradients_describe_the_taper():
     """Fig. 13/14: the taper 0.2 -> 0.1 m is read as |r_y| = h(x1)/H (rest) and kept while bending (Eq. 34).
 
-    JPEG only. |r_y| within 1.5% (measured up to 1.26%, t = 6 ms; the thickness comes from edge crossings
+    JPEG only. |r_y| within 1.5% (measured up to 1.42%, t = 6 ms; the thickness comes from edge crossings
     at the local half level of a colour-linear feature, so the body's shadow no longer widens it: the rest
-    H bias is +0.3%, it was +0.9% with the global chroma level and |r_y| up to 2.0%).
+    H bias is +0.3%, it was +0.9% with the global chroma level and |r_y| up to 2.0%). Positions within
+    0.5 % of L, t = 8 ms included (0.31 %; it was 1.64 %: the tip face, hit off its middle from a line
+    that stopped short of it, was read 13 degrees off).
     """
     extraction, nodal, truth = _cached("tapered")
     L = truth["mesh"]["length_m"]
     rest = nodal.q[0].reshape(-1, 6)
     np.testing.assert_allclose(rest[:, 5], np.linspace(1.0, 0.5, 9), atol=0.005)  # measured 0.0026
-    for frame in (0, 1, 2, 3, 5):  # t = 8 ms: see docs/extract.md (0.9% of L at the tip)
+    for frame in range(6):
         ref = np.array(truth["frames"][frame]["nodes"])
         got = nodal.q[frame].reshape(-1, 6)
         assert np.linalg.norm(got[:, :2] - ref[:, :2], axis=1).max() / L < 0.005
@@ -111,8 +115,9 @@ def test_tapered_beam_gradients_describe_the_taper():
 
 def test_pneunet_pleats_do_not_bend_the_centreline():
     """Chambers on one side: the rest centreline stays straight (no zig-zag into the pleats), the thickness
-    is the base layer's (H = 15 mm, found 1.0% thick), and node positions follow the bends; |r_y| within 2%
-    up to a 90 degree bend (measured 0.55, 0.56, 1.07, 1.84%; 2.3% at 120 degrees, not checked)."""
+    is the base layer's (H = 15 mm, found 0.9% thick), and node positions follow the bends; |r_y| within 2%
+    at every bend (measured 0.14, 0.31, 0.46, 0.56, 0.79% at 0-120 degrees; 2.3% at 120 before the
+    thickness was read at the gap floors)."""
     extraction, nodal, truth = _cached("pneunet")
     L = truth["mesh"]["length_m"]
     assert extraction.frames[0].pleated_side != 0
@@ -123,9 +128,8 @@ def test_pneunet_pleats_do_not_bend_the_centreline():
         ref = np.array(ref_frame["nodes"])
         got = nodal.q[frame].reshape(-1, 6)
         assert np.linalg.norm(got[:, :2] - ref[:, :2], axis=1).max() / L < 0.005
-        if frame <= 3:  # bends up to 90 degrees
-            ratio = np.linalg.norm(got[:, 4:6], axis=1) / np.linalg.norm(ref[:, 4:6], axis=1)
-            assert np.abs(ratio - 1).max() < 0.02
+        ratio = np.linalg.norm(got[:, 4:6], axis=1) / np.linalg.norm(ref[:, 4:6], axis=1)
+        assert np.abs(ratio - 1).max() < 0.02
 
 
 def test_world_frame_and_times():

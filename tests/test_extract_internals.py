@@ -18,11 +18,11 @@ import pytest
 
 from pipeline.extract import ExtractionError, ExtractOptions, extract_folder, list_frames, write_image
 from pipeline.extract import clamp, segment
-from pipeline.extract.centreline import EdgeImages, find_centreline
-from pipeline.extract.geometry import arc_length, smoothed_length
+from pipeline.extract.centreline import EdgeImages, _line_normal, find_centreline
+from pipeline.extract.geometry import arc_length, root_tangent, smoothed_length
 from pipeline.extract.material import body_coverage, sample_body
 from pipeline.extract.options import Params
-from pipeline.extract.profiles import pleat_side
+from pipeline.extract.profiles import pleat_side, pleat_thickness
 from pipeline.extract.scale import rest_sagitta
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -125,6 +125,36 @@ def test_pleats_are_pleats_and_a_smooth_bulge_is_not():
     assert pleat_side(chambers, flat, 25) == 1 and pleat_side(flat, chambers, 25) == -1
     bulges = 25.0 + 0.45 * 50 * np.sin(3 * np.pi * s / s[-1]) ** 2  # three smooth bulges of 0.45 H
     assert pleat_side(bulges, flat, 25) == 0
+
+
+def test_pleat_thickness_is_read_at_the_gap_floors_up_to_both_ends():
+    """The body's own thickness shows only between two pleats: a PneuNet-like profile (gaps of 10 of every
+    49 samples, 5 free samples at each end, pleats 28 px high on a body thinning from 55 to 53 px) reads
+    the body's thickness within 0.4 px everywhere, the last pitch at each end included, where the
+    rolling minimum of the old envelope read the pleat tops (+28 px)."""
+    s = np.arange(400)
+    body = 55.0 - 2.0 * s / s[-1]
+    pleated = (((s - 5) % 49) >= 10) & (s >= 5) & (s < 395)
+    got = pleat_thickness(body + 28.0 * pleated, 84)
+    assert np.abs(got - body).max() < 0.4
+
+
+def test_a_ragged_face_line_is_not_tilted_by_its_outliers():
+    """Four of fifteen crossings a pixel off (a colour range on a blotchy body) tilted the least-squares
+    face line by 0.65 degrees; the robust normal is the face's."""
+    u = np.array([110.47, 110.07, 109.55, 109.5, 109.5, 109.5, 109.5, 109.5, 109.51, 109.71, 109.96, 109.56,
+                  109.5, 109.5, 109.5])
+    v = np.linspace(-18.5, 18.5, 15)
+    normal = _line_normal(np.stack([u, v], 1))
+    assert np.degrees(np.arcsin(abs(normal[1]))) < 0.05
+
+
+def test_root_tangent_follows_the_clamped_end_not_the_chord():
+    """x of the world frame: the tangent at the fixed end of a sagging line, not its chord."""
+    x = np.linspace(0.0, 400.0, 401)
+    sag = -30.0 * (x / 400.0) ** 2  # leaves the clamp horizontally, 30 px low at the tip
+    t = root_tangent(np.stack([x, -sag], 1), 54.0)  # image v down
+    np.testing.assert_allclose(t, [1.0, 0.0], atol=2e-3)
 
 
 def test_a_ragged_straight_centreline_is_straight_and_keeps_its_length():

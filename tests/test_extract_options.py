@@ -154,8 +154,8 @@ def test_cli_marker_size_and_missing_scale(aruco_set, tmp_path):
     assert np.linalg.norm(nodes[:, :2] - ref[:, :2], axis=1).max() < 0.005 * 0.5
     missing = tmp_path / "missing.json"
     failed = runner.invoke(app, ["reconstruct", str(aruco_set), "--elements", "8", "--out", str(missing), "--no-log"])
-    assert failed.exit_code == 1
-    assert "no scale given" in failed.output and "--marker-size" in failed.output
+    assert failed.exit_code == 2  # photos without a scale: a usage error of the command line
+    assert "scale" in failed.output and "--marker-size" in failed.output
     assert "Traceback" not in failed.output
     assert not missing.exists() and not (tmp_path / "missing_overlays").exists()
 

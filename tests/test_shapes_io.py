@@ -86,6 +86,18 @@ def test_shapes_round_trip_and_schema(tmp_path):
     np.testing.assert_array_equal(back.rms_residual_m, frames.rms_residual_m)
     assert back.method == "least_squares" and back.width_m is None and back.n_elements == 8
     assert [p.name for p in path.parent.iterdir()] == ["shapes.json"]  # no temporary file left
+    assert "gravity_direction" not in doc and back.gravity_direction is None  # unknown: none written, None read
+
+
+def test_gravity_direction_round_trip(tmp_path):
+    """Down in the shapes' frame (from photos) is a top-level "gravity_direction": [gx, gy], read back as
+    NodalFrames.gravity_direction (unit length); a file without it reads as None."""
+    down = np.array([np.sin(np.radians(4.8)), -np.cos(np.radians(4.8))])
+    frames = NodalFrames([0.0], np.zeros((1, 12)), 1, 0.5, 0.2, gravity_direction=2.0 * down)
+    path = write_shapes(tmp_path / "s.json", frames)
+    doc = json.loads(path.read_text())
+    np.testing.assert_allclose(doc["gravity_direction"], down)
+    np.testing.assert_allclose(read_shapes(path).gravity_direction, down)
 
 
 @pytest.mark.parametrize("name, text, words", [
@@ -132,6 +144,9 @@ def test_bad_npz_and_missing_files(tmp_path):
     (lambda d: d["frames"][0].update(nodes=[[0] * 6] * 3), ["frames[0].nodes", "9 lists of 6"]),
     (lambda d: d["frames"][1].update(time_s=-1), ["frames[1].time_s", "increase"]),
     (lambda d: d["mesh"].pop("height_m"), ["mesh.height_m", "missing"]),
+    (lambda d: d.update(gravity_direction=[0, 0]), ["gravity_direction", "not both zero"]),
+    (lambda d: d.update(gravity_direction=[0, "down"]), ["gravity_direction", "two finite numbers"]),
+    (lambda d: d.update(gravity_direction=[0, -1, 0]), ["gravity_direction", "[gx, gy]"]),
 ])
 def test_bad_shapes_files(tmp_path, mutate, words):
     frames = NodalFrames([0.0, 0.01], np.zeros((2, 54)), 8, 0.5, 0.2, 0.015, [0, 0], [0, 0], "mass_matrix")

@@ -1,9 +1,12 @@
 """The centreline of one body mask, from end face to end face, with its local thickness.
 
-Skeleton of a shrunk mask (longest geodesic path, spurs cut), then sub-pixel re-centring between the
-edge crossings along each normal, growing to both end faces along arcs fitted to the last stretch; the
-end points are the middles of the end faces. A pleated side (PneuNet chambers) is replaced by its lower
-envelope, so the centreline stays smooth. All lengths in working-image px.
+``trace_centreline``: skeleton of a shrunk mask (longest geodesic path, spurs cut), then sub-pixel
+re-centring between the edge crossings along each normal, growing to both end faces along arcs fitted
+to the last stretch. ``finish_centreline``: the end points are the middles of the end faces, the
+clamped end leaving its face along the face's normal; 1 px samples and the thickness. A pleated side
+(PneuNet chambers) shows the body's own face only at the floors of the gaps between the pleats: the
+centreline of a pleated body runs through the middles of those floors, and its thickness is twice the
+smooth side's distance from it. All lengths in working-image px.
 """
 
 from __future__ import annotations
@@ -12,14 +15,15 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage
+from scipy import interpolate, ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
 
 from . import imaging
 from .geometry import arc_length, first_exit, resample, sample, unit
 from .options import CentrelineParams, ExtractionError, ProfileParams
-from .profiles import edge_alignment, edges, envelope, local_half_crossing, pleat_side, ray_exit, smooth_profile
+from .profiles import (edge_alignment, edges, fill_gaps, gap_floors, local_half_crossing, pleat_side, pleated_base,
+                       ray_exit, smooth_profile)
 
 
 @dataclass(frozen=True)
@@ -121,7 +125,15 @@ def skeleton_path(mask: NDArray, params: CentrelineParams = CentrelineParams()) 
 
 # --- re-centring and growth ------------------------------------------------------------------------
 def _recentre(images: EdgeImages, q, t, reach, pleated, smooth, params: CentrelineParams, use_gradient=True):
-    a, b, nrm = edges(images.feature, images.level, q, t, reach, params.profile_step_px)
+    # the crossings at the feature's level tell pleats from edge roughness (its threshold was set on them:
+    # on the local half level the thread notches of the real photo P070 passed for pleats); the centre is
+    # half-way between the crossings at the local half level, as the final thickness is measured (with the
+    # level's crossings the ends of the quarter circle at t = 6 ms turned 2.1 degrees, 1.2 now)
+    a_level, b_level, nrm = edges(images.feature, images.level, q, t, reach, params.profile_step_px)
+    a, b = a_level, b_level
+    if images.linear is not None:
+        a = local_half_crossing(images.linear, q, nrm, a_level)
+        b = local_half_crossing(images.linear, q, -nrm, b_level)
     if use_gradient:
         # a crossing on an end face (its edge runs across the normal) is no cross-section of the body
         side_plus = edge_alignment(images.gradient, q + a[:, None] * nrm, nrm) > params.side_alignment
@@ -131,11 +143,11 @@ def _recentre(images: EdgeImages, q, t, reach, pleated, smooth, params: Centreli
     thickness = a + b
     window = max(5, int(round(np.nanmedian(thickness) / params.coarse_step_px))) if np.isfinite(thickness).any() else 5
     if pleated is None:
-        pleated = pleat_side(a, b, window)
+        pleated = pleat_side(a_level, b_level, window)
     if pleated == 1:
-        a = envelope(a, window)
+        a = pleated_base(np.where(side_plus, a, np.nan), np.where(side_minus, b, np.nan), window)[1]
     elif pleated == -1:
-        b = envelope(b, window)
+        b = pleated_base(np.where(side_minus, b, np.nan), np.where(side_plus, a, np.nan), window)[1]
     ok = np.isfinite(a) & np.isfinite(b)
     if pleated != 1:
         ok &= side_plus
@@ -144,7 +156,10 @@ def _recentre(images: EdgeImages, q, t, reach, pleated, smooth, params: Centreli
     if ok.sum() < 4:
         return q, t, a + b, pleated
     # a cross-section much thinner or thicker than its neighbours runs along an end face (or into the
-    # clamp's shadow): leave such samples out rather than move them
+    # clamp's shadow): leave such samples out rather than move them. (The left-out samples count as the
+    # body's median thickness, which the filter repeats past each end face: on a body that thins towards
+    # an end, its last thickness or so is left out too and the end is bridged to the face; see
+    # docs/extract.md on why that stays.)
     local = ndimage.median_filter(np.where(ok, a + b, np.nanmedian(a + b)), size=2 * window + 1, mode="nearest")
     ok &= np.abs(a + b - local) < params.thickness_outlier * local
     ok &= np.abs(a - b) < 0.5 * local  # a move of more than a quarter thickness is an end-face artefact
@@ -215,21 +230,25 @@ def _extend_to_face(images: EdgeImages, q, span, reach, thickness, params: Centr
 
 
 def _face_end(images: EdgeImages, q, reach, thickness, params: CentrelineParams, pleated=0):
-    """The middle (2,) of the end face beyond q[-1], or None if no flat face is found.
+    """The middle (2,) of the end face beyond q[-1] and the face's outward unit normal (2,), or
+    (None, None) if no flat face is found.
 
-    The face is found from the ray along the last tangent: at its hit point the feature gradient gives
-    the face normal; walking along the face (2 px inside) to where the body ends on either side gives
-    its two corners, and the end point is their midpoint.
+    The face is found from the ray along the last tangent: at its hit point a line fitted to the face's
+    crossings gives its normal; walking along the face (3-9 px inside) to where the body ends on either
+    side gives its two corners, and the end point is their midpoint (on a pleated side, half a
+    thickness from the smooth corner). At the clamped end the normal is the line's end tangent
+    (``finish_centreline``): the clamp holds the cross-section square to its face (the PneuNet's nodal
+    r_x and r_y are square to 0.01 degrees at the clamp in every frame).
     """
     feature, level, step = images.feature, images.level, params.profile_step_px
     t0 = unit(q[-1] - q[max(0, len(q) - 6)])
     d = ray_exit(feature, level, q[-1], t0, reach, step)
     if not np.isfinite(d):
-        return None
+        return None, None
     hit = q[-1] + d * t0
     g = unit(np.array([ndimage.map_coordinates(c, [[hit[1]], [hit[0]]], order=1)[0] for c in images.gradient]))
     if float(g @ -t0) < 0.5:  # the ray met a long side, not an end face
-        return None
+        return None, None
     g = _face_normal(feature, level, hit, g, thickness, step)
     along = np.array([-g[1], g[0]])
     u = np.arange(0.0, 1.5 * thickness, step)
@@ -256,12 +275,15 @@ def _face_end(images: EdgeImages, q, reach, thickness, params: CentrelineParams,
     e_plus, e_minus = extents(hit, g, along)
     # +along is about -normal of the centreline, so a pleated +normal side (pleated = 1) is at -along
     if pleated == 1 and np.isfinite(e_plus):
-        return hit + (e_plus - 0.5 * thickness) * along
+        return hit + (e_plus - 0.5 * thickness) * along, -g
     if pleated == -1 and np.isfinite(e_minus):
-        return hit - (e_minus - 0.5 * thickness) * along
+        return hit - (e_minus - 0.5 * thickness) * along, -g
     if not (np.isfinite(e_plus) and np.isfinite(e_minus)) or not 0.5 * thickness < e_plus + e_minus < 1.5 * thickness:
-        return None
-    # the face normal again from the face's end points (the gradient at one point is noisy), then re-measure
+        return None, None
+    # the face normal again from the face's end points (the gradient at one point is noisy), then fitted
+    # once more over the middle of the face as wide as it was found (the ray from a line that stopped short
+    # of the face may hit it off its middle, and the face of a thinning end is narrower than `thickness`:
+    # the first fit then took in the long sides' crossings), and the corners re-measured
     corner_plus = hit + e_plus * along
     corner_minus = hit - e_minus * along
     along = unit(corner_plus - corner_minus)
@@ -269,38 +291,68 @@ def _face_end(images: EdgeImages, q, reach, thickness, params: CentrelineParams,
     if float(g @ t0) > 0:
         g = -g
     centre = 0.5 * (corner_plus + corner_minus)
+    g = _face_normal(feature, level, centre, g, e_plus + e_minus, step)
+    along = np.array([-g[1], g[0]])
     e_plus, e_minus = extents(centre, g, along)
     if not (np.isfinite(e_plus) and np.isfinite(e_minus)):
-        return None
+        return None, None
     end = centre + 0.5 * (e_plus - e_minus) * along
     if float(np.linalg.norm(end - q[-1])) > 1.0 * thickness:
-        return None
-    return end
+        return None, None
+    return end, -g
 
 
 def _face_normal(feature: NDArray, level: float, hit: NDArray, g: NDArray, thickness: float, step: float) -> NDArray:
     """The inward unit normal (2,) of an end face through `hit`, from a line fitted to the face's edge
-    crossings over its middle 70 % (rays along -g from 6 px inside). The feature gradient at one point
-    (`g`, the fallback) tilts by several degrees on JPEG chroma, which moved the face middle by 4 px
-    on a 134 px thick body and turned its end node's r_x by 9.6 degrees."""
+    crossings over its middle 70 % (rays along -g from 6 px inside), or its middle 40 % when the wider
+    span reaches past a corner (too few crossings, or a line more than 20 degrees off `g`). The feature
+    gradient at one point (`g`, the fallback) tilts by several degrees on JPEG chroma, which moved the
+    face middle by 4 px on a 134 px thick body and turned its end node's r_x by 9.6 degrees; on the
+    tapered beam at t = 8 ms (a 60 px tip face hit 23 px off its middle) it was 13 degrees off and put
+    the tip 5 px beside the face (1.6 % of L)."""
     along = np.array([-g[1], g[0]])
-    across = np.linspace(-0.35, 0.35, 15) * thickness
-    starts = hit[None] + 6.0 * g[None] + across[:, None] * along[None]
     off = np.arange(0.0, 12.0 + 1e-9, 0.5 * step)
-    dist = first_exit(sample(feature, starts[:, None, :] - off[None, :, None] * g[None, None, :]), level, off)
-    ok = np.isfinite(dist)
-    if ok.sum() < 8:
-        return g
-    pts = starts[ok] - dist[ok, None] * g[None]
-    _, _, vt = np.linalg.svd(pts - pts.mean(axis=0))
-    normal = np.array([vt[0][1], -vt[0][0]])
-    normal = normal if float(normal @ g) > 0 else -normal
-    return normal if float(normal @ g) > np.cos(np.radians(20.0)) else g  # a face, not a corner
+    for share in (0.35, 0.2):  # the middle 70 % of the face, or 40 % when that reaches past a corner
+        across = np.linspace(-share, share, 15) * thickness
+        starts = hit[None] + 6.0 * g[None] + across[:, None] * along[None]
+        dist = first_exit(sample(feature, starts[:, None, :] - off[None, :, None] * g[None, None, :]), level, off)
+        ok = np.isfinite(dist)
+        if ok.sum() < 8:
+            continue
+        pts = starts[ok] - dist[ok, None] * g[None]
+        normal = _line_normal(pts)
+        normal = normal if float(normal @ g) > 0 else -normal
+        if float(normal @ g) > np.cos(np.radians(20.0)):  # a face, not a corner
+            return normal
+    return g
 
 
-def _end_fit(q: NDArray, end: NDArray | None, span: float, step: float) -> NDArray:
-    """Replace the last `span` px of q by a least-squares quadratic through them and the face middle `end`
-    (weighted 10x), so the centreline ends on the middle of the end face without a kink."""
+def _line_normal(points: NDArray) -> NDArray:
+    """Unit normal (2,) of the line through points (n, 2), robustly: the median of the slopes between all
+    pairs of points (Theil-Sen), measured from the least-squares line's direction. A ragged face's
+    crossings jump by a pixel here and there (a colour range on a blotchy body): four of fifteen tilted
+    the least-squares clamp face by 0.6 degrees, and the world frame with it (its x axis is the rest
+    body's tangent at the clamp, the face's normal)."""
+    rel = points - points.mean(axis=0)
+    _, _, vt = np.linalg.svd(rel)
+    direction = vt[0]
+    normal = np.array([direction[1], -direction[0]])
+    along, across = rel @ direction, rel @ normal
+    i, j = np.triu_indices(len(points), 1)
+    apart = np.abs(along[j] - along[i]) > 1e-9
+    if not apart.any():
+        return normal
+    slope = float(np.median((across[j] - across[i])[apart] / (along[j] - along[i])[apart]))
+    return unit(normal - slope * direction)
+
+
+def _end_fit(q: NDArray, end: NDArray | None, tangent: NDArray | None, span: float, step: float) -> NDArray:
+    """Replace the last `span` px of q so that the centreline ends on the middle of the end face `end`
+    without a kink: a cubic (Hermite) from the line's point and tangent `span` before its end to `end`
+    along the face's outward normal `tangent`; without a normal, a least-squares quadratic through those
+    points and `end` (both ends weighted 10x). The quadratic has no end direction of its own: it bent the
+    last 0.6 thickness of a straight rest line by 1.2-1.4 degrees towards an end point 0.2 px off the
+    line (the PneuNet's end nodes 1.4 degrees off at rest)."""
     if end is None:
         return q
     s = arc_length(q[::-1])
@@ -308,6 +360,15 @@ def _end_fit(q: NDArray, end: NDArray | None, span: float, step: float) -> NDArr
     if sel.sum() < 4:
         return np.concatenate([q, end[None]])
     local = q[::-1][sel][::-1]
+    if tangent is not None:
+        start = local[0]
+        before = q[max(len(q) - int(sel.sum()) - 3, 0)]
+        t0 = unit(local[1] - before) if len(q) > int(sel.sum()) else unit(local[1] - local[0])
+        chord = float(np.linalg.norm(end - start))
+        u = np.linspace(0.0, 1.0, max(3, int(np.ceil(chord / step)) + 1))[:, None]
+        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+        fit = h00 * start + h10 * chord * t0 + h01 * end + h11 * chord * unit(tangent)
+        return np.concatenate([q[: len(q) - int(sel.sum())], fit])
     pts = np.concatenate([local, end[None]])
     u = arc_length(pts)
     w = np.ones(len(pts))
@@ -376,12 +437,34 @@ def _end_thickness(thick: NDArray) -> list[float]:
     return [h if np.isfinite(h) else whole for h in ends]
 
 
+@dataclass(frozen=True)
+class Trace:
+    """A centreline grown from the skeleton to both end faces, before its ends are joined to the faces:
+    coarse points (n, 2) in working px, their cross-sections (m,), the pleated side, the profile reach."""
+
+    points: NDArray
+    thickness: NDArray
+    pleated: int
+    reach: float
+
+    def end_thickness(self) -> list[float]:
+        return _end_thickness(self.thickness)
+
+
 def find_centreline(images: EdgeImages, mask: NDArray, where: str, start_near: NDArray | None = None,
-                    pleated: int | None = None, params: CentrelineParams = CentrelineParams(),
-                    profile: ProfileParams = ProfileParams()) -> Centreline:
+                    pleated: int | None = None, clamped: int | None = None,
+                    params: CentrelineParams = CentrelineParams(), profile: ProfileParams = ProfileParams()) -> Centreline:
     """Ordered centreline (the end nearest `start_near` first, if given), thickness and outline of one body.
 
-    pleated: the pleated side found on the rest frame (None: detect it here)."""
+    pleated: the pleated side found on the rest frame (None: detect it here); clamped: 0 or -1, the end
+    (in that order) held by the clamp, or None (``finish_centreline``)."""
+    trace = trace_centreline(images, mask, where, start_near, pleated, params)
+    return finish_centreline(images, trace, mask, where, clamped, params, profile)
+
+
+def trace_centreline(images: EdgeImages, mask: NDArray, where: str, start_near: NDArray | None = None,
+                     pleated: int | None = None, params: CentrelineParams = CentrelineParams()) -> Trace:
+    """The skeleton's middle, re-centred and grown to both end faces (the end nearest `start_near` first)."""
     path_px, dist = skeleton_path(mask, params)
     half = float(dist.max())
     reach = params.reach_half_thicknesses * half + params.reach_extra_px
@@ -437,38 +520,111 @@ def find_centreline(images: EdgeImages, mask: NDArray, where: str, start_near: N
         q = _along_skeleton(images, q, path_px, dist, h_end[1], reach, params)
     if not done[0]:
         q = _along_skeleton(images, q[::-1], path_px, dist, h_end[0], reach, params)[::-1]
-    h_end = _end_thickness(thick)
-    q = _end_fit(q[::-1], _face_end(images, q[::-1], reach, h_end[0], params, -pleated), 0.6 * h_end[0], step)[::-1]
-    q = _end_fit(q, _face_end(images, q, reach, h_end[1], params, pleated), 0.6 * h_end[1], step)
+    return Trace(q, thick, int(pleated or 0), reach)
+
+
+def finish_centreline(images: EdgeImages, trace: Trace, mask: NDArray, where: str, clamped: int | None = None,
+                      params: CentrelineParams = CentrelineParams(),
+                      profile: ProfileParams = ProfileParams()) -> Centreline:
+    """The traced centreline joined to the middles of its end faces, 1 px apart, with its thickness.
+
+    clamped: the end (0 or -1) held by the clamp, whose tangent is the clamp face's normal (the clamp
+    holds the cross-section square to its face); the other end follows the line. A free end's face is
+    not always a cross-section (a cap, a rounded or sheared tip): on the quarter circle of Eq. 33 the
+    drawn tip face is square to the paper's r_x, 2.3-6.3 degrees off the tangent of the shape the photo
+    shows at t = 4-8 ms, and a tangent forced to it spoilt the last two elements. A pleated body gets
+    the centreline through the middles of its gap floors (``_pleated_midline``)."""
+    q, pleated, reach, step = trace.points, trace.pleated, trace.reach, params.coarse_step_px
+    h_end = trace.end_thickness()
+    faces = [_face_end(images, q[::-1], reach, h_end[0], params, -pleated),
+             _face_end(images, q, reach, h_end[1], params, pleated)]
+    normals_out = [faces[0][1] if clamped == 0 else None, faces[1][1] if clamped == -1 else None]
+    q = _end_fit(q[::-1], faces[0][0], normals_out[0], 0.6 * h_end[0], step)[::-1]
+    q = _end_fit(q, faces[1][0], normals_out[1], 0.6 * h_end[1], step)
     head, _ = _extend_to_face(images, q[::-1], 0.8 * h_end[0], reach, h_end[0], params, check=False)
     tail, _ = _extend_to_face(images, q, 0.8 * h_end[1], reach, h_end[1], params, check=False)
     line = np.concatenate([head[::-1].reshape(-1, 2), q, tail.reshape(-1, 2)])
     if images.linear is not None:
         line = _refine_end_faces(images.linear, line, profile)
     dense, dense_t = resample(line, params.dense_step_px, smooth=0.0)
-    # the thickness from crossings at the local half level of a colour-linear feature (the centreline is
-    # not re-centred on them: its end-node directions came out no better, at t = 0 on the PneuNet worse)
+    # the thickness from crossings at the local half level of a colour-linear feature
     a, b, nrm = edges(images.feature, images.level, dense, dense_t, reach, params.profile_step_px, images.linear,
                       profile)
-    thickness = _thickness_profile(images, dense, nrm, a, b, pleated, params)
+    a, b = _side_crossings(images, dense, nrm, a, b, params)
+    midline = _pleated_midline(dense, nrm, a, b, pleated, normals_out, params, profile) if pleated else None
+    if midline is not None:
+        dense, dense_t = resample(midline, params.dense_step_px, smooth=0.0)
+        a, b, nrm = edges(images.feature, images.level, dense, dense_t, reach, params.profile_step_px,
+                          images.linear, profile)
+        a, b = _side_crossings(images, dense, nrm, a, b, params)
+        smooth_side = b if pleated == 1 else a
+        thickness = _thickness_profile(2.0 * smooth_side, params)  # the body is symmetric about its centreline
+    elif pleated:
+        thickness = _thickness_profile(pleated_base(*((a, b) if pleated == 1 else (b, a)),
+                                                    _window(a + b, params), profile)[0], params, margin=0)
+    else:
+        thickness = _thickness_profile(a + b, params)
     if not np.all(np.isfinite(thickness) & (thickness > 0)):
         raise ExtractionError(f"{where}: the body's thickness could not be measured along its centreline "
                               "(no edge on one side); check the photo, --color-range or --roi")
     return Centreline(dense, thickness, imaging.outer_contour(mask), pleated)
 
 
-def _thickness_profile(images: EdgeImages, dense, nrm, a, b, pleated, params: CentrelineParams) -> NDArray:
-    """Smoothed thickness (n,) from edge distances a, b along the normals nrm of dense samples: pleated
-    sides by their envelope, end-face crossings left out and extrapolated."""
-    window = max(5, int(round(np.nanmedian(a + b) / params.dense_step_px))) if np.isfinite(a + b).any() else 5
-    if pleated == 1:
-        a = envelope(a, window)
-    elif pleated == -1:
-        b = envelope(b, window)
-    margin = int(round(2.0 + 0.05 * float(np.nanmedian(a + b)))) if np.isfinite(a + b).any() else 2
-    ok = np.ones(len(a), bool)
-    if pleated != 1:
-        ok &= edge_alignment(images.gradient, dense + np.nan_to_num(a)[:, None] * nrm, nrm) > params.side_alignment
-    if pleated != -1:
-        ok &= edge_alignment(images.gradient, dense - np.nan_to_num(b)[:, None] * nrm, nrm) > params.side_alignment
-    return smooth_profile(np.where(ok, a + b, np.nan), window, margin, params.thickness_outlier)
+def _window(h: NDArray, params: CentrelineParams) -> int:
+    """About one thickness of dense samples (at least 5)."""
+    return max(5, int(round(np.nanmedian(h) / params.dense_step_px))) if np.isfinite(h).any() else 5
+
+
+def _side_crossings(images: EdgeImages, dense: NDArray, nrm: NDArray, a: NDArray, b: NDArray,
+                    params: CentrelineParams) -> tuple[NDArray, NDArray]:
+    """The edge distances a, b (n,) with NaN where the crossing is not on a long side (its feature
+    gradient is not along the normal: an end face, a corner next to the clamp)."""
+    def on_side(d, sign):
+        edge = dense + sign * np.nan_to_num(d)[:, None] * nrm
+        return np.where(edge_alignment(images.gradient, edge, nrm) > params.side_alignment, d, np.nan)
+    return on_side(a, 1.0), on_side(b, -1.0)
+
+
+def _thickness_profile(h: NDArray, params: CentrelineParams, margin: int | None = None) -> NDArray:
+    """Smoothed thickness (n,) from cross-sections h (n,; NaN where not measured): gaps filled, the
+    `margin` samples at each end face (default 2 px + 5 % of the thickness) extrapolated."""
+    if margin is None:
+        margin = int(round(2.0 + 0.05 * float(np.nanmedian(h)))) if np.isfinite(h).any() else 2
+    return smooth_profile(h, _window(h, params), margin, params.thickness_outlier)
+
+
+def _pleated_midline(dense: NDArray, nrm: NDArray, a: NDArray, b: NDArray, pleated: int,
+                     end_tangents: list[NDArray | None], params: CentrelineParams,
+                     profile: ProfileParams) -> NDArray | None:
+    """The centreline (n, 2) of a pleated body at the arc positions of `dense`: a cubic spline in arc
+    length through the two end points and the middles of the gap floors, the only cross-sections where
+    both faces show; None with fewer than two floors.
+
+    Between two floors the pleated face is hidden, and the body under a pressurised chamber is up to
+    3 % thicker than at the floors on either side (PneuNet at 350 kPa): a centre half a (linearly
+    interpolated) thickness from the smooth side followed that bump, 0.5 px, and turned the nodal r_x
+    by 1.3 degrees. The body's centreline itself is smooth at that scale (its tangent leaves a spline
+    with 28 mm knots by 0.4 degrees, the faces' tangents by 2.8 degrees). end_tangents: the clamped
+    end's face normal (outward, in the order of `dense`), or None (a not-a-knot end: the last two
+    intervals share one cubic). Floors within a quarter thickness of an end are left out (their
+    crossings meet the end face's blur)."""
+    pleated_side, smooth_side = (a, b) if pleated == 1 else (b, a)
+    runs, count = gap_floors(pleated_side + fill_gaps(smooth_side), _window(a + b, params), profile)
+    arc = arc_length(dense)
+    both = np.isfinite(a) & np.isfinite(b)
+    centre = dense + (0.5 * (np.nan_to_num(a) - np.nan_to_num(b)))[:, None] * nrm
+    quarter = 0.25 * float(np.nanmedian(2.0 * smooth_side)) if np.isfinite(smooth_side).any() else 0.0
+    knots, points = [0.0], [dense[0]]
+    for label in range(1, count + 1):
+        floor = (runs == label) & both
+        at = float(arc[floor].mean()) if floor.any() else -1.0
+        if quarter < at < arc[-1] - quarter and at - knots[-1] > 1.0:
+            knots.append(at)
+            points.append(centre[floor].mean(axis=0))
+    if len(knots) < 3:
+        return None
+    knots.append(float(arc[-1]))
+    points.append(dense[-1])
+    start = (1, -end_tangents[0]) if end_tangents[0] is not None else "not-a-knot"
+    end = (1, end_tangents[1]) if end_tangents[1] is not None else "not-a-knot"
+    return interpolate.CubicSpline(np.array(knots), np.array(points), bc_type=(start, end))(arc)

@@ -21,9 +21,10 @@ from numpy.typing import NDArray
 from ..artifacts import PointCloud
 from ..record import NULL_RECORDER, Recorder
 from . import checks, clamp as clamp_face, imaging
-from .centreline import Centreline, EdgeImages, find_centreline
+from .centreline import Centreline, EdgeImages, Trace, finish_centreline, trace_centreline
 from .frames import Picture, PhotoSource, crop_box, exclusion_mask
-from .geometry import arc_length, normals, sample_nearest_edge, smoothed_length, to_full_resolution, unit
+from .geometry import (arc_length, normals, root_tangent, sample_nearest_edge, smoothed_length, to_full_resolution,
+                       unit)
 from .markers import dot_arcs, find_dots, read_markers
 from .material import body_coverage, material_points, sample_body, x1_map
 from .options import ARUCO_DICTIONARY, ExtractionError, ExtractOptions, Params, validate
@@ -65,7 +66,11 @@ class Extraction:
     """All frames of a folder (or video) as one point cloud, plus the pixel geometry for overlays.
 
     World (X, Y) in m from pixels (u, v): [X, Y] = axes @ ([u, -v] - origin_math) / px_per_m, with
-    origin_math = [u0, -v0] of the rest frame's fixed-end centreline point. frame_columns: the extra
+    origin_math = [u0, -v0] of the rest frame's fixed-end centreline point and axes[0] the rest
+    centreline's tangent there (``geometry.root_tangent``; its chord when it is straight to 0.5 px,
+    ``STRAIGHT_REST_PX``). gravity_direction: the image's downward
+    direction in that frame (the camera level: its rows horizontal); (0, -1) when the rest body leaves
+    the clamp horizontally. frame_columns: the extra
     numeric frames.csv columns, one value per frame; coverage: (n_frames,) share of each body mask the
     centreline explains; warnings: what is suspicious but not wrong (they go into shapes.json).
     """
@@ -89,6 +94,7 @@ class Extraction:
     source: PhotoSource | None = field(repr=False, default=None)
     clamp_line_px: NDArray | None = None  # (2, 2) photo px, when a clamp face was given or found
     roi: tuple[int, int, int, int] | None = None
+    gravity_direction: NDArray | None = None  # (2,) unit "down" of the photos (image rows level) in the world frame
 
     def to_world(self, px: NDArray) -> NDArray:
         """Pixel (u, v) (..., 2) -> world (X, Y) in m (..., 2)."""
@@ -134,6 +140,7 @@ class _Rig:
     clamp: clamp_face.ClampLine | None = None
     beyond_clamp_box: tuple[int, int, int, int] | None = None
     pleated: int | None = None
+    fixed_end_px: NDArray | None = None  # (2,) photo px: the rest photo's clamped end, when it tells
 
     def to_photo(self, points: NDArray) -> NDArray:
         return to_full_resolution(points, self.factor) + np.array(self.box[:2], float)
@@ -192,12 +199,17 @@ def _edge_images(work: NDArray, feature: NDArray, mask: NDArray, rig: _Rig) -> E
     return EdgeImages(feature, level, imaging.sobel(feature), linear)
 
 
-def _end_darkness(grey: NDArray, line: Centreline) -> tuple[float, float]:
-    """Mean grey level just beyond each end face (a dark clamp is next to the fixed end)."""
-    h = float(np.median(line.thickness))
-    pts = line.points
+def _end_darkness(grey: NDArray, pts: NDArray, thickness: NDArray, mask: NDArray | None = None) -> tuple[float, float]:
+    """Mean grey level just beyond each end face of a centreline (n, 2) with cross-sections `thickness`
+    (a dark clamp is next to the fixed end). With the body `mask`, the probes start where the mask ends
+    along each end's tangent (a traced line may stop short of a face)."""
+    h = float(np.nanmedian(thickness))
 
     def darkness(p, outward):
+        if mask is not None:
+            ahead = p + np.arange(0.0, 2.0 * h)[:, None] * outward
+            inside = sample_nearest_edge((mask > 0).astype(np.float32), ahead) > 0.5
+            p = ahead[int(np.argmin(inside))] if not inside.all() else ahead[-1]
         across = np.linspace(-0.4 * h, 0.4 * h, 15)[:, None] * normals(outward[None])[0]
         probe = p + outward * (0.25 * h + 3) + across
         return float(np.mean(sample_nearest_edge(grey, probe)))
@@ -208,7 +220,8 @@ def _end_darkness(grey: NDArray, line: Centreline) -> tuple[float, float]:
 def _find(picture: Picture, rig: _Rig, options: ExtractOptions, start_near: NDArray | None,
           recorder: Recorder) -> tuple[_Found, _Rig]:
     """Pass 1 on one photo; on the rest photo (start_near None) also settles the segmentation's levels,
-    the clamp face and the pleated side in the returned rig."""
+    the clamp face, the clamped end (when the rest photo tells it) and the pleated side in the returned
+    rig. The clamped end leaves its face along the face's normal (``finish_centreline``)."""
     params = options.params
     x, y, w, h = rig.box
     work = imaging.shrink(np.ascontiguousarray(picture.image[y:y + h, x:x + w]), rig.factor)
@@ -234,7 +247,14 @@ def _find(picture: Picture, rig: _Rig, options: ExtractOptions, start_near: NDAr
     check_framing(bm.mask, picture.where, params.segment, usable, clamp_hint=rig.clamp is None)
     images = _edge_images(work, feature, bm.mask, rig)
     start_w = None if start_near is None else rig.to_working(start_near)
-    line_w = find_centreline(images, bm.mask, picture.where, start_w, rig.pleated, params.centreline, params.profile)
+    grey = imaging.to_grey(work).astype(np.float32)
+    trace = trace_centreline(images, bm.mask, picture.where, start_w, rig.pleated, params.centreline)
+    if first:
+        clamped = _clamped_end(trace, rig, options, grey, bm.mask)
+        rig = replace(rig, fixed_end_px=None if clamped is None else rig.to_photo(trace.points[clamped]))
+    else:
+        clamped = None if rig.fixed_end_px is None else _nearest_end(trace.points, rig.to_working(rig.fixed_end_px))
+    line_w = finish_centreline(images, trace, bm.mask, picture.where, clamped, params.centreline, params.profile)
     if first:
         rig = replace(rig, pleated=line_w.pleated if line_w.pleated else None)
         if rig.clamp is not None and not rig.clamp.detected:
@@ -247,10 +267,38 @@ def _find(picture: Picture, rig: _Rig, options: ExtractOptions, start_near: NDAr
     dots = None
     if options.markers:
         dots = rig.to_photo(find_dots(work, bm.mask))
-    darkness = _end_darkness(imaging.to_grey(work).astype(np.float32), line_w)
+    darkness = _end_darkness(grey, line_w.points, line_w.thickness)
     _log_pass1(recorder, picture, work, bm.mask)
     return _Found(picture.label, picture.path, picture.where, picture.time_s, line, rig.to_photo(body_w), dots,
                   darkness, covered.share, bm.left_out), rig
+
+
+def _nearest_end(points: NDArray, near: NDArray) -> int:
+    """0 or -1: the end of a line (n, 2) nearest the point `near` (2,)."""
+    return 0 if np.linalg.norm(points[0] - near) <= np.linalg.norm(points[-1] - near) else -1
+
+
+def _fixed_end_first(points: NDArray, fixed_end: str) -> bool:
+    """Whether points[0] of a line (n, 2) in photo or working px is the end named by --fixed-end."""
+    axis, sign = {"left": (0, 1), "right": (0, -1), "top": (1, 1), "bottom": (1, -1)}[fixed_end]
+    return sign * (points[-1][axis] - points[0][axis]) >= 0
+
+
+def _clamped_end(trace: Trace, rig: _Rig, options: ExtractOptions, grey: NDArray, mask: NDArray) -> int | None:
+    """The end (0 or -1) of the rest photo's traced centreline that the clamp holds, by what the rest
+    photo alone tells (the rules of ``_orient`` but "the end that stays put", which needs the other
+    photos): --fixed-end, the clamp line, or the end next to a clamp darker than both the other end's
+    surroundings and the photo's median; None when none of them tells."""
+    if options.fixed_end is not None:
+        return 0 if _fixed_end_first(trace.points, options.fixed_end) else -1
+    if rig.clamp is not None:
+        return clamp_face.nearest_end(trace.points, rig.clamp)
+    ends = _end_darkness(grey, trace.points, trace.thickness, mask)
+    darker = int(np.argmin(ends))
+    levels = options.params.checks.clamp_darkness_levels
+    if min(ends[1 - darker], float(np.median(grey))) - ends[darker] < levels:
+        return None
+    return 0 if darker == 0 else -1
 
 
 def _check_clamp_crossing(raw: NDArray, rig: _Rig, line: Centreline, where: str, params: Params) -> None:
@@ -333,9 +381,7 @@ def _orient(found: list[_Found], rig: _Rig, options: ExtractOptions) -> tuple[li
     rest = found[0]
     limits = options.params.checks
     if options.fixed_end is not None:
-        axis, sign = {"left": (0, 1), "right": (0, -1), "top": (1, 1), "bottom": (1, -1)}[options.fixed_end]
-        a, b = rest.line.points[0], rest.line.points[-1]
-        if sign * (b[axis] - a[axis]) < 0:
+        if not _fixed_end_first(rest.line.points, options.fixed_end):
             rest = rest.reversed()
         how = f"--fixed-end {options.fixed_end}"
     elif rig.clamp is not None:
@@ -373,6 +419,14 @@ def _stays_put(rest: _Found, others: list[_Found], limits) -> tuple[_Found, str]
                               "give --fixed-end left|right|top|bottom or --clamp-line")
     return (rest.reversed() if db < da else rest), "the end next to the dark clamp"
 
+
+#: A rest centreline within this many px of its chord is straight to the photo's precision: its tangent
+#: at the fixed end (the world x axis) is then its chord's direction, read over the whole length. The local
+#: tangent there is the clamp face's normal, 0.01 degrees off on the PneuNet sets but up to 0.3 degrees
+#: on the hard cases (a detected clamp line from whole-pixel outline points, a ragged face), which turned
+#: the frame and put straight bodies' tips 0.5 % of L off; a body bent by 0.5 px at most has a chord
+#: within about 0.3 degrees of its root tangent. (The sagging PneuNet leaves its chord by 5 px.)
+STRAIGHT_REST_PX = 0.5
 
 #: The rest thickness profile over its first quarter counts as straight when a line fits it to this share
 #: of the body's thickness; a bulge there (a ballooned side) does not, and a thickness of the body's first
@@ -479,15 +533,20 @@ def _extract(folder: Path, options: ExtractOptions, recorder: Recorder, progress
     rest_length_px = smoothed_length(rest.line.points, 0.5 * rest_thickness)
     px_per_m = _scale(rest, lambda: (p.image for p in source), options, rest_length_px, rest.where, warnings_out)
     length_m = float(options.length_m) if options.length_m is not None else float(rest_length_px / px_per_m)
-    # world frame from the rest centreline
+    # world frame from the rest centreline: x along its tangent at the fixed end (what the clamp holds)
     origin = rest.line.points[0]
     chord = rest.line.points[-1] - origin
-    d = np.array([chord[0], -chord[1]]) / np.linalg.norm(chord)
+    if rest_sagitta(rest.line.points) * np.linalg.norm(chord) <= STRAIGHT_REST_PX:
+        root = unit(chord)  # a straight rest body's tangent at the root, read over its whole length
+    else:
+        root = root_tangent(rest.line.points, rest_thickness)
+    d = np.array([root[0], -root[1]])
     ey = np.array([-d[1], d[0]])
     fixed_end = options.fixed_end or _end_side(origin, rest.line.points[-1])
     if fixed_end in ("left", "right") and ey[1] < 0:
         ey = -ey  # y up: the picture is seen mirrored when the fixed end is on the right
     axes = np.stack([d, ey])
+    gravity = axes @ np.array([0.0, -1.0])  # the image's downward direction (a level camera) in the world frame
 
     def to_world(px):
         return _to_world(px, origin, axes, px_per_m)
@@ -540,7 +599,7 @@ def _extract(folder: Path, options: ExtractOptions, recorder: Recorder, progress
                       float(px_per_m), np.asarray(origin, float), axes, fixed_end, rig.segmentation.name,
                       tuple(geometry), tuple(f.picture_label for f in frames), np.array([f.coverage for f in frames]),
                       tuple(warnings_out), dict(source.columns), source,
-                      None if rig.clamp is None else rig.to_photo(rig.clamp.points), options.roi)
+                      None if rig.clamp is None else rig.to_photo(rig.clamp.points), options.roi, gravity)
 
 
 def _log_pass2(recorder, k, f: _Found, line: Centreline, rig: _Rig, to_world, x1_line, px_per_m, spatial) -> None:

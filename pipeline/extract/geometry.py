@@ -31,6 +31,22 @@ def smoothed_length(points: NDArray, sigma_px: float) -> float:
     return float(arc_length(smooth)[-1])
 
 
+def root_tangent(points: NDArray, thickness: float) -> NDArray:
+    """Unit tangent (2,) of a centreline (n, 2, about 1 px apart) at points[0]: the derivative there of a
+    quadratic fitted over its first tenth of a thickness of arc (at least 5 points). A centreline's last
+    0.6 thickness at either end is one polynomial (``centreline._end_fit``), at a clamped end the cubic
+    leaving the clamp face along the face's normal, so the short stretch is not noisy. Over half a
+    thickness the fit took in that cubic's turn towards the line further in (0.56 degrees on the ragged
+    hard case, its tip 1.2 % of L off); a quartic over the whole rest line was 0.1-0.6 degrees off
+    on both the ragged body and the sagging PneuNet."""
+    s = arc_length(points)
+    sel = s <= max(0.1 * float(thickness), s[min(4, len(s) - 1)])
+    if sel.sum() < 3:
+        return unit(points[min(1, len(points) - 1)] - points[0])
+    c = np.polyfit(s[sel], points[sel], 2)  # (3, 2): the rows are the coefficients of s^2, s, 1
+    return unit(c[1])
+
+
 def unit(v: NDArray) -> NDArray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..errors import InputError
+
 FIXED_ENDS = ("left", "right", "top", "bottom")
 STRETCH_MODELS = ("thickness", "uniform")
 ARUCO_DICTIONARY = "DICT_4X4_50"
@@ -18,7 +20,7 @@ HsvTriple = tuple[int, int, int]
 HsvRange = tuple[HsvTriple, HsvTriple]
 
 
-class ExtractionError(ValueError):
+class ExtractionError(InputError):
     """A photo (or the folder) cannot be turned into points; the message names the file and the fix."""
 
 
@@ -136,6 +138,10 @@ class ProfileParams:
     pleat_min_px: float = 3.0
     pleat_share: float = 0.25
     pleat_ratio: float = 3.0
+    #: A gap's floor (where the body's own face shows between two pleats): the samples whose cross-section
+    #: lies in the lowest share of its local range; the blurred walls of a 10 px gap reach past it for
+    #: 1-2 px, a pleat's depth above the floor being 28 px on the PneuNet.
+    gap_floor_share: float = 0.2
 
 
 @dataclass(frozen=True)

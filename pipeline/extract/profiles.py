@@ -3,7 +3,8 @@
 A centreline sample q with unit normal n has two edge distances, a along +n and b along -n (px):
 the first sub-pixel fall of a feature below its level, optionally re-found at the local half level
 of a colour-linear feature (body 1, background 0), which a shadow or shading next to the edge does
-not move. The thickness is a + b; a pleated side (PneuNet chambers) is replaced by its lower envelope.
+not move. The thickness is a + b; on a pleated side (PneuNet chambers) the body's own face shows only
+at the floors of the gaps between the pleats (``gap_floors``, ``pleat_thickness``).
 """
 
 from __future__ import annotations
@@ -96,12 +97,73 @@ def pleat_side(a: NDArray, b: NDArray, window: int, params: ProfileParams = Prof
         detrended = x - ndimage.median_filter(x, size=w + 1, mode="nearest")
         return float(np.median(ndimage.maximum_filter1d(detrended, w) - ndimage.minimum_filter1d(detrended, w)))
     ra, rb = roughness(a), roughness(b)
-    threshold = max(params.pleat_min_px, params.pleat_share * np.nanmedian(a + b))
+    threshold = pleat_depth(float(np.nanmedian(a + b)), params)
     if ra > threshold and ra > params.pleat_ratio * rb:
         return 1
     if rb > threshold and rb > params.pleat_ratio * ra:
         return -1
     return 0
+
+
+def pleated_base(pleated_side: NDArray, smooth_side: NDArray, window: int,
+                 params: ProfileParams = ProfileParams()) -> tuple[NDArray, NDArray]:
+    """The body's thickness without its pleats (n,) and the distance (n,) from the centreline to the
+    body's own face on its pleated side, from the edge distances on that side and on the smooth one
+    (n,; NaN where a crossing is not on a long side).
+
+    The face shows only at the floors of the gaps between the pleats: samples whose cross-section
+    (pleated + smooth) lies in the lower part of its local range over `window` samples (one pitch or
+    more), where that range is a pleat's depth (``pleat_depth``). Each gap gives one thickness, the
+    median of its floor, at its middle; the thickness in between is interpolated linearly and held
+    beyond the first and the last gap; the face is that thickness minus the smooth side. The smooth
+    side is filled in where its crossing was left out (next to a dark clamp its first 2 px are), so the
+    gap between the clamp and the first pleat (5 px on the PneuNet) still counts. A rolling minimum of
+    the pleated side (the old envelope) read the pleat tops over the last pitch at each end, where no
+    gap lies within the window: the PneuNet's H came out 15 % thick and its centreline was pulled
+    towards the pleats at the free end. Without any gap the envelope is kept."""
+    thickness = pleat_thickness(pleated_side + fill_gaps(smooth_side), window, params)
+    return thickness, thickness - smooth_side
+
+
+def fill_gaps(x: NDArray) -> NDArray:
+    """x (n,) with its NaNs interpolated linearly from the finite values (held beyond them)."""
+    good = np.isfinite(x)
+    if good.all() or not good.any():
+        return x
+    return np.interp(np.arange(len(x)), np.flatnonzero(good), x[good])
+
+
+def pleat_thickness(h: NDArray, window: int, params: ProfileParams = ProfileParams()) -> NDArray:
+    """The body's thickness (n,) without its pleats, from cross-sections h (n,) that include them (NaN:
+    not measured): the floors of the gaps, interpolated (see ``pleated_base``)."""
+    runs, count = gap_floors(h, window, params)
+    if not count:
+        return h if np.isfinite(h).sum() < 3 else np.where(np.isfinite(h), envelope(h, window), np.nan)
+    index = np.arange(len(h))
+    middles = ndimage.mean(index, runs, range(1, count + 1))
+    values = ndimage.median(h, runs, range(1, count + 1))
+    return np.interp(index, np.asarray(middles), np.asarray(values))
+
+
+def gap_floors(h: NDArray, window: int, params: ProfileParams = ProfileParams()) -> tuple[NDArray, int]:
+    """The floors of the gaps between pleats in cross-sections h (n,) that include the pleats (NaN: not
+    measured), labelled 1..count along the samples (0 elsewhere), and their count: samples in the lowest
+    ``gap_floor_share`` of their local range over `window` samples where that range is a pleat's depth."""
+    good = np.isfinite(h)
+    if good.sum() < 3:
+        return np.zeros(len(h), int), 0
+    filled = fill_gaps(h)
+    w = max(5, int(window) | 1)
+    top = ndimage.maximum_filter1d(filled, w, mode="nearest")
+    bottom = ndimage.minimum_filter1d(filled, w, mode="nearest")
+    depth = top - bottom
+    deep = depth > pleat_depth(float(np.median(bottom[good])), params)
+    return ndimage.label(good & deep & (h - bottom < params.gap_floor_share * depth))
+
+
+def pleat_depth(thickness: float, params: ProfileParams = ProfileParams()) -> float:
+    """Smallest edge roughness (px) that makes a side pleated, for a body `thickness` px thick."""
+    return max(params.pleat_min_px, params.pleat_share * thickness)
 
 
 def envelope(x: NDArray, window: int) -> NDArray:
@@ -136,7 +198,7 @@ def smooth_profile(x: NDArray, window: int, margin: int, outlier: float) -> NDAr
     good = valid.copy()
     good[:margin] = False
     good[n - margin:] = False
-    local = ndimage.median_filter(np.where(valid, x, 0.0), size=window, mode="nearest")
+    local = ndimage.median_filter(fill_gaps(np.where(valid, x, np.nan)), size=window, mode="nearest")
     good &= np.abs(np.where(valid, x, 0.0) - local) < outlier * np.maximum(local, 1e-9)
     if good.sum() < 8:
         good = valid
@@ -175,8 +237,9 @@ def refine_full_resolution(points_w: NDArray, thickness_w: NDArray, pleated: int
                            projection: NDArray | None, params: ProfileParams = ProfileParams()):
     """Centreline (n, 2) and thickness (n,) in photo px from a working-resolution centreline: the edges
     re-found at the local half level of the full-resolution colour-linear feature, the centre moved half-way
-    between them (a pleated side keeps its working envelope), samples 1 px apart. Without a projection (no
-    colour contrast) the working result is only scaled."""
+    between them, samples 1 px apart. A pleated body keeps its working centreline (through its gap floors)
+    and is twice as thick as its smooth side is far from it. Without a projection (no colour contrast) the
+    working result is only scaled."""
     q0 = to_full_resolution(points_w, factor)
     q, t = resample(q0, 1.0)
     h0 = np.interp(arc_length(q) / max(arc_length(q)[-1], 1e-12), arc_length(q0) / max(arc_length(q0)[-1], 1e-12),
@@ -190,6 +253,8 @@ def refine_full_resolution(points_w: NDArray, thickness_w: NDArray, pleated: int
         a = local_half_crossing(linear, q, nrm, 0.5 * h0, params, scale=factor, keep_unrefined=False)
     if pleated != -1:
         b = local_half_crossing(linear, q, -nrm, 0.5 * h0, params, scale=factor, keep_unrefined=False)
+    if pleated:  # symmetric about the centreline: the smooth side's distance on both sides
+        a, b = (b, b) if pleated == 1 else (a, a)
     margin = int(round(factor * (2.0 + 0.05 * float(np.median(thickness_w)))))
     valid = np.isfinite(a) & np.isfinite(b)
     valid[:margin] = False
