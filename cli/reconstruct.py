@@ -3,15 +3,34 @@
 from __future__ import annotations
 
 import math
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
+from .console import EXIT_INPUT, EXIT_USAGE, Progress, Quiet, Verbose, check_quiet_verbose, fail, pipe_safe
 from .main import app
+
+
+class Method(str, Enum):
+    auto = "auto"
+    least_squares = "least-squares"
+    mass_matrix = "mass-matrix"
+
+
+class FixedEnd(str, Enum):
+    auto = "auto"
+    left = "left"
+    right = "right"
+    top = "top"
+    bottom = "bottom"
+
 
 #: The same as pipeline.extract.frames.VIDEO_SUFFIXES (not imported here: that loads OpenCV at every start).
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v")
+#: Photo files in a folder (for the progress bar's total; the imaging stage decides what it reads).
+PHOTO_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
 
 _EXAMPLE = (
     "Examples:\n\n"
@@ -24,9 +43,6 @@ _EXAMPLE = (
 )
 
 
-def _fail(message: str, code: int = 1) -> None:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code)
 
 
 def _numbers(text: str, count: int, option: str, example: str, integer: bool = False) -> tuple:
@@ -77,6 +93,7 @@ def _parse_clamp_line(text: str):
 
 @app.command("reconstruct", help="Fit ANCF nodal coordinates (positions and gradients) to measured points "
              "(paper Sect. 7, Eq. 18) and write shapes.json.\n\n" + _EXAMPLE)
+@pipe_safe
 def reconstruct_command(
     input_path: Annotated[Path, typer.Argument(metavar="INPUT", help="Point file (.csv, .npz, .json), a folder of photos or a video file.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Output shapes.json (msc.shapes/1).")] = Path("shapes.json"),
@@ -84,10 +101,10 @@ def reconstruct_command(
     length: Annotated[Optional[float], typer.Option("--length", help="Body length L in m (from a .json/.npz file or the photos if omitted).")] = None,
     height: Annotated[Optional[float], typer.Option("--height", help="Body height H in m (default: from the file, or the rest thickness in the photos).")] = None,
     width: Annotated[Optional[float], typer.Option("--width", help="Out-of-plane width in m (recorded only).")] = None,
-    method: Annotated[str, typer.Option("--method", help="auto | least-squares | mass-matrix (Eq. 18 with the exact mass matrix).")] = "auto",
+    method: Annotated[Method, typer.Option("--method", case_sensitive=False, help="Fit: least squares (scattered points), mass-matrix (Eq. 18 with the exact mass matrix), or auto.")] = Method.auto,
     scale: Annotated[Optional[float], typer.Option("--scale", metavar="PX_PER_M", help="Photos: image scale in pixels per metre.")] = None,
     marker_size: Annotated[Optional[float], typer.Option("--marker-size", metavar="M", help="Photos: side of an ArUco marker in view, m (scale from the marker).")] = None,
-    fixed_end: Annotated[str, typer.Option("--fixed-end", help="Photos: left | right | top | bottom | auto.")] = "auto",
+    fixed_end: Annotated[FixedEnd, typer.Option("--fixed-end", case_sensitive=False, help="Photos: the side of the photo where the body is clamped (auto: found from the photos).")] = FixedEnd.auto,
     color_range: Annotated[Optional[str], typer.Option("--color-range", metavar="H1,S1,V1:H2,S2,V2", help="Photos: HSV range of the body, several joined by '+'; h1 > h2 wraps around red (default: automatic segmentation).")] = None,
     markers: Annotated[bool, typer.Option("--markers", help="Photos: use coloured dot markers at known material positions.")] = False,
     roi: Annotated[Optional[str], typer.Option("--roi", metavar="X,Y,W,H", help="Photos: look only at this rectangle (pixels), e.g. inside a lab frame.")] = None,
@@ -95,15 +112,24 @@ def reconstruct_command(
     clamp_line: Annotated[Optional[str], typer.Option("--clamp-line", metavar="X1,Y1,X2,Y2", help="Photos: two points (pixels) on the clamp face where the body leaves the mount.")] = None,
     every: Annotated[Optional[float], typer.Option("--every", metavar="S", help="Video: use one frame every S seconds of stream time (default: every frame).")] = None,
     no_log: Annotated[bool, typer.Option("--no-log", help="Write no <OUT stem>_reconstruct.rrd / .mcap logs beside the output.")] = False,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
 ) -> None:
     """Parse and check the options, open the logs beside OUT, and run extraction (for photos or a video)
     and reconstruction; the logs are closed on every way out."""
     from pipeline.record_files import open_recorders
 
+    check_quiet_verbose(quiet, verbose)
+    method, fixed_end = method.value, fixed_end.value
     is_video = input_path.is_file() and input_path.suffix.lower() in VIDEO_SUFFIXES
     inputs = sorted(p for p in input_path.iterdir() if p.is_file()) if input_path.is_dir() else (
         [input_path] if input_path.is_file() else [])
-    _check_options(method, length, height, width, scale, marker_size, fixed_end, out, every)
+    _check_options(length, height, width, scale, marker_size, out, every, elements)
+    if (input_path.is_dir() or is_video) and length is None and scale is None and marker_size is None:
+        fail(f"{input_path}: no scale given: photos need --length L (the body's rest length in m), --scale "
+             "PX_PER_M or --marker-size M (an ArUco marker in view)", EXIT_USAGE)
+    n_photos = sum(p.suffix.lower() in PHOTO_SUFFIXES for p in inputs) if input_path.is_dir() else None
+    display = {"quiet": quiet, "verbose": verbose, "photos": n_photos or None}
     photo = {"color_range": _parse_color_range(color_range) if color_range else None,
              "roi": _parse_roi(roi) if roi else None,
              "clamp_line": _parse_clamp_line(clamp_line) if clamp_line else None,
@@ -112,80 +138,113 @@ def reconstruct_command(
         raise typer.BadParameter(f"{input_path} is not a video file ({', '.join(VIDEO_SUFFIXES)}); list the photos "
                                  "to use in frames.csv instead", param_hint="--every")
     if not input_path.exists():
-        _fail(f"{input_path}: no such file or folder; check the path")
+        fail(f"{input_path}: no such file or folder; check the path")
     if exclude is not None and not exclude.is_file():
-        _fail(f"{exclude}: no such file; --exclude needs a mask image (PNG) of the photos' size")
-    if no_log:
-        _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
-             markers, photo, is_video, None)
-        return
+        fail(f"{exclude}: no such file; --exclude needs a mask image (PNG) of the photos' size")
     name = f"{out.stem}_reconstruct"
-    new_folder = not out.parent.exists()
+    from pipeline.atomic import StagedRun
+    from pipeline.errors import Interrupted
+
+    from .console import CRASH, OUT_OF_MEMORY
+
+    owned = [out.name, f"{out.stem}_overlays", f"{name}.rrd", f"{name}.mcap"]
+    try:  # written into <folder>/.staging-<id>/; shapes.json, its overlays and logs change together, on success
+        staged = StagedRun(out.parent, owned=owned, last=[out.name])
+    except OSError as exc:
+        fail(f"cannot create the folder {out.parent}: {exc.strerror or exc}; give --out in a writable folder")
+    staged_out = staged.path / out.name
+    code, message = None, ""
     try:
-        try:
-            with open_recorders(out.parent, inputs=inputs, name=name) as recorder:
-                _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
-                     markers, photo, is_video, recorder)
-        except OSError as exc:  # the logs cannot be opened, written or closed (e.g. a read-only folder)
-            _fail(f"{exc.filename or out.parent}: {exc.strerror or exc} (opening the logs beside {out}); "
-                  "give --out in a writable folder, or --no-log")
-    except typer.Exit as exc:
-        if exc.exit_code:  # bad input: leave nothing behind, not even the logs of the failed attempt
-            for suffix in (".rrd", ".mcap"):
-                try:
-                    (out.parent / f"{name}{suffix}").unlink(missing_ok=True)
-                except OSError:  # e.g. out.parent is a file: there is nothing to remove
-                    pass
-            if new_folder:  # the folder the logs were opened in, if this run made it and it is empty
-                try:
-                    out.parent.rmdir()
-                except OSError:
-                    pass
+        if no_log:
+            _run(input_path, staged_out, elements, length, height, width, method, scale, marker_size, fixed_end,
+                 markers, photo, is_video, None, display, shown=out)
+        else:
+            with open_recorders(staged.path, inputs=inputs, name=name, layout="reconstruct") as recorder:
+                _run(input_path, staged_out, elements, length, height, width, method, scale, marker_size,
+                     fixed_end, markers, photo, is_video, recorder, display, shown=out)
+        staged.commit()
+    except Interrupted:
+        staged.abandon(keep=True)
         raise
+    except typer.Exit:  # _run said why (bad input: nothing is left behind)
+        staged.abandon(keep=False)
+        raise
+    except MemoryError:
+        code, message = EXIT_INPUT, OUT_OF_MEMORY
+    except OSError as exc:  # a folder that cannot be written (read-only, full disk)
+        code, message = EXIT_INPUT, (f"{staged.final(exc.filename or out.parent)}: {exc.strerror or exc}; give --out "
+                                     "in a writable folder" + ("" if no_log else ", or --no-log"))
+    except BaseException:  # a bug (exit 4): its logs, and the traceback, go to <folder>/failed-<time>/
+        CRASH["folder"] = staged.abandon(keep=True)
+        raise
+    if code is not None:
+        staged.abandon(keep=False)
+        fail(message, code)
 
 
-def _check_options(method, length, height, width, scale, marker_size, fixed_end, out, every) -> None:
-    method_key = method.strip().lower().replace("-", "_")
-    if method_key not in ("auto", "least_squares", "mass_matrix"):
-        raise typer.BadParameter(f"{method!r}; use auto, least-squares or mass-matrix", param_hint="--method")
-    for name, value in (("--length", length), ("--height", height), ("--width", width), ("--scale", scale),
-                        ("--marker-size", marker_size), ("--every", every)):
-        if value is not None and not (math.isfinite(value) and value > 0):
+#: Ranges of the numeric options (the plan's: lengths 1e-6 to 100 m; at most 1000 elements).
+LENGTH_RANGE_M = (1e-6, 100.0)
+SCALE_RANGE_PX_PER_M = (1.0, 1e9)
+MAX_EVERY_S = 1e5
+MAX_ELEMENTS = 1000
+
+
+def _check_options(length, height, width, scale, marker_size, out, every, elements=1) -> None:
+    ranges = [("--length", length, LENGTH_RANGE_M, "m"), ("--height", height, LENGTH_RANGE_M, "m"),
+              ("--width", width, LENGTH_RANGE_M, "m"), ("--marker-size", marker_size, LENGTH_RANGE_M, "m"),
+              ("--scale", scale, SCALE_RANGE_PX_PER_M, "px/m"), ("--every", every, (0.0, MAX_EVERY_S), "s")]
+    for name, value, (lo, hi), unit in ranges:
+        if value is None:
+            continue
+        if not (math.isfinite(value) and value > 0):
             raise typer.BadParameter(f"must be a positive number, got {value}", param_hint=name)
-    if fixed_end not in ("auto", "left", "right", "top", "bottom"):
-        raise typer.BadParameter(f"{fixed_end!r}; use left, right, top, bottom or auto", param_hint="--fixed-end")
+        if not lo <= value <= hi:
+            raise typer.BadParameter(f"must be {lo:g} to {hi:g} {unit}, got {value:g}", param_hint=name)
+    if elements > MAX_ELEMENTS:
+        raise typer.BadParameter(f"at most {MAX_ELEMENTS} elements (a planar beam converges long before), got "
+                                 f"{elements}", param_hint="--elements")
     if out.exists() and out.is_dir():
-        _fail(f"{out}: is a folder; --out must name a file such as shapes.json", 2)
+        fail(f"{out}: is a folder; --out must name a file such as shapes.json", 2)
     if out.parent.exists() and not out.parent.is_dir():
-        _fail(f"{out.parent}: is a file, not a folder; give --out as FOLDER/shapes.json", 2)
-
-
-def _progress(k: int, label: str, seconds: float) -> None:
-    typer.echo(f"extract: photo {k + 1} ({label}) {seconds:.2f} s", err=True)
+        fail(f"{out.parent}: is a file, not a folder; give --out as FOLDER/shapes.json", 2)
+    overlays = out.parent / f"{out.stem}_overlays"
+    if overlays.exists() and not overlays.is_dir():
+        fail(f"{overlays}: is a file, where msc reconstruct keeps the overlays of {out.name} (a folder); move it, or "
+             "give another --out")
+    for log in (out.parent / f"{out.stem}_reconstruct.rrd", out.parent / f"{out.stem}_reconstruct.mcap"):
+        if log.is_dir():
+            fail(f"{log}: is a folder, where msc reconstruct writes a log file; move it, or give another --out")
 
 
 def _run(input_path, out, elements, length, height, width, method, scale, marker_size, fixed_end,
-         markers, photo, is_video, recorder) -> None:
+         markers, photo, is_video, recorder, display, shown: Path | None = None) -> None:
+    """Extract (photos, video) or read (point file) and reconstruct into ``out`` (and its overlays
+    beside it); ``shown`` is the path the messages name (the final one, when ``out`` is staged)."""
     from pipeline.reconstruct import ReconstructionError, check_shapes, reconstruct
     from pipeline.record import NULL_RECORDER
     from pipeline.shapes_io import InputFileError, read_points, write_shapes
 
     method_key = method.strip().lower().replace("-", "_")
     recorder = NULL_RECORDER if recorder is None else recorder
+    shown = out if shown is None else shown
 
     extraction = None
     if input_path.is_dir() or is_video:
         try:
             from pipeline.extract import ExtractionError, ExtractOptions, extract_folder, write_overlays
         except ImportError as exc:
-            _fail(f"{input_path}: reading photos needs the imaging stage (pipeline.extract), which is not "
+            fail(f"{input_path}: reading photos needs the imaging stage (pipeline.extract), which is not "
                   f"available in this build ({exc}); give a point file instead")
         options = ExtractOptions(scale_px_per_m=scale, marker_size_m=marker_size, length_m=length,
                                  fixed_end=fixed_end, markers=markers, **photo)
-        try:
-            extraction = extract_folder(input_path, options, recorder, progress=_progress)
-        except ExtractionError as exc:
-            _fail(str(exc))
+        with Progress(display["quiet"]) as bar:
+            def progress(k: int, label: str, seconds: float) -> None:
+                bar.step("extract", label, seconds, total=display["photos"])
+
+            try:
+                extraction = extract_folder(input_path, options, recorder, progress=progress)
+            except ExtractionError as exc:
+                fail(str(exc))
         cloud = extraction.cloud
         length_m = length if length is not None else extraction.length_m
         height_m = height if height is not None else extraction.height_m
@@ -193,20 +252,23 @@ def _run(input_path, out, elements, length, height, width, method, scale, marker
         try:
             points = read_points(input_path)
         except InputFileError as exc:
-            _fail(str(exc))
+            fail(str(exc))
         cloud = points.cloud
         length_m = length if length is not None else points.length_m
         height_m = height if height is not None else points.height_m
         width = width if width is not None else points.width_m
         missing = [n for n, v in (("--length", length_m), ("--height", height_m)) if v is None]
         if missing:
-            _fail(f"{input_path}: the file does not state the body's {' and '.join(m[2:] for m in missing)}; "
+            fail(f"{input_path}: the file does not state the body's {' and '.join(m[2:] for m in missing)}; "
                   f"give {' and '.join(missing)} in m", 2)
 
     try:
         frames = reconstruct(cloud, (elements, length_m, height_m, width), method_key, recorder)
     except ReconstructionError as exc:
-        _fail(str(exc))
+        fail(str(exc))
+    if extraction is not None:  # where "down" is in the shapes' frame (x along the rest body at the clamp)
+        from dataclasses import replace
+        frames = replace(frames, gravity_direction=extraction.gravity_direction)
 
     # photos: frame 0 is the straight rest frame and the first node is clamped, and a shape past the limits
     # is wrong; a point file is the user's own measurement (or a constructed field): only warnings
@@ -215,7 +277,7 @@ def _run(input_path, out, elements, length, height, width, method, scale, marker
     warnings = list(extraction.warnings if extraction is not None else report.errors) + list(report.warnings)
     if errors:
         more = f"; {len(errors) - 1} more problem(s)" if len(errors) > 1 else ""
-        _fail(f"{errors[0]}: the shape read from the photos is implausible{more}; the body was probably not "
+        fail(f"{errors[0]}: the shape read from the photos is implausible{more}; the body was probably not "
               "followed (check the photos, --roi, --color-range, --clamp-line, --fixed-end); nothing was written")
     for message in warnings:
         typer.echo(f"warning: {message}", err=True)
@@ -225,15 +287,19 @@ def _run(input_path, out, elements, length, height, width, method, scale, marker
         write_shapes(out, frames, source=str(input_path),
                      frame_info=extraction.frame_info() if extraction is not None else None, warnings=warnings)
     except OSError as exc:
-        _fail(f"{out}: cannot write ({exc.strerror or exc})")
+        fail(f"{shown}: cannot write ({exc.strerror or exc})")
     overlays = []
     if extraction is not None:
         try:
             overlays = write_overlays(extraction, frames, out.parent / f"{out.stem}_overlays")
         except (ExtractionError, OSError) as exc:
-            _fail(f"{out.parent / (out.stem + '_overlays')}: cannot write overlays ({exc})")
+            fail(f"{shown.parent / (shown.stem + '_overlays')}: cannot write overlays ({exc})")
 
-    _summary(frames, out, len(cloud.frame), overlays)
+    if not display["quiet"]:
+        _summary(frames, shown, len(cloud.frame), overlays)
+    if display["verbose"]:
+        for path in [shown, *(shown.parent / f"{shown.stem}_overlays" / p.name for p in overlays)]:
+            typer.echo(f"  wrote {path}")
 
 
 def _summary(frames, out: Path, n_points: int, overlays) -> None:

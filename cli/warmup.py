@@ -6,11 +6,12 @@ import time
 
 import typer
 
+from .console import Quiet, Verbose, check_quiet_verbose
 from .main import app
 
 
 @app.command("warmup")
-def warmup() -> None:
+def warmup(quiet: Quiet = False, verbose: Verbose = False) -> None:
     """Compile (or load from the cache) every compiled kernel msc control uses.
 
     Run it once after installing: numba compiles each kernel on first use and keeps the result in
@@ -21,7 +22,14 @@ def warmup() -> None:
     """
     from pipeline.warmup import warm_up
 
+    check_quiet_verbose(quiet, verbose)
     t0 = time.perf_counter()
     for what, seconds in warm_up():
-        typer.echo(f"  {what:<8} {seconds:6.2f} s")
-    typer.echo(f"msc kernels ready in {time.perf_counter() - t0:.2f} s")
+        if not quiet:
+            typer.echo(f"  {what:<8} {seconds:6.2f} s")
+    if not quiet:
+        typer.echo(f"msc kernels ready in {time.perf_counter() - t0:.2f} s")
+    if verbose:
+        import os
+
+        typer.echo(f"  numba cache: {os.environ.get('NUMBA_CACHE_DIR') or '__pycache__ beside each compiled module'}")

@@ -18,6 +18,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 
+#: Images the stages log. A 2D entity below an image path (``extract/photo/outline``) is an overlay in
+#: that photo's pixels; every other 2D entity is in metres with y up. Backends learn further image
+#: paths from ``image()`` calls.
+IMAGE_PATHS = ("extract/photo", "extract/mask")
+
+
+def image_parent(path: str, images) -> str | None:
+    """The image path among ``images`` that ``path`` is an overlay of (a proper ancestor), or None."""
+    parts = path.strip("/").split("/")
+    for k in range(len(parts) - 1, 0, -1):
+        parent = "/".join(parts[:k])
+        if parent in images:
+            return parent
+    return None
+
+
 @runtime_checkable
 class Recorder(Protocol):
     def series(self, path: str, times_s: NDArray, values: NDArray, names: Sequence[str] | None = None) -> None:
@@ -31,8 +47,10 @@ class Recorder(Protocol):
     ) -> None:
         """Polylines, each (n_i, 2)."""
 
-    def image(self, path: str, image: NDArray, *, frame: int | None = None) -> None:
-        """An image (H, W) or (H, W, 3) uint8 in BGR order (OpenCV's)."""
+    def image(self, path: str, image: NDArray, *, frame: int | None = None, time_s: float | None = None) -> None:
+        """An image (H, W) or (H, W, 3) uint8 in BGR order (OpenCV's); ``time_s`` is the photo's time
+        (frames.csv), so that viewers can step through the photos in time. Pixel overlays are logged
+        as children of the image path (``extract/photo/outline``)."""
 
     def values(
         self, path: str, data: Mapping[str, Any], *, time_s: float | None = None, frame: int | None = None
@@ -71,7 +89,7 @@ class NullRecorder(_StageTimer):
     def series(self, path, times_s, values, names=None): ...
     def points(self, path, points, *, time_s=None, frame=None): ...
     def lines(self, path, strips, *, time_s=None, frame=None): ...
-    def image(self, path, image, *, frame=None): ...
+    def image(self, path, image, *, frame=None, time_s=None): ...
     def values(self, path, data, *, time_s=None, frame=None): ...
     def text(self, path, message, level="info"): ...
     def close(self): ...
@@ -103,8 +121,8 @@ class MemoryRecorder(_StageTimer):
     def lines(self, path, strips, *, time_s=None, frame=None):
         self.records.append(Record("lines", path, [np.array(s) for s in strips], time_s, frame))
 
-    def image(self, path, image, *, frame=None):
-        self.records.append(Record("image", path, np.array(image), None, frame))
+    def image(self, path, image, *, frame=None, time_s=None):
+        self.records.append(Record("image", path, np.array(image), time_s, frame))
 
     def values(self, path, data, *, time_s=None, frame=None):
         self.records.append(Record("values", path, dict(data), time_s, frame))
@@ -150,9 +168,9 @@ class FanoutRecorder:
         for r in self.recorders:
             r.lines(path, strips, time_s=time_s, frame=frame)
 
-    def image(self, path, image, *, frame=None):
+    def image(self, path, image, *, frame=None, time_s=None):
         for r in self.recorders:
-            r.image(path, image, frame=frame)
+            r.image(path, image, frame=frame, time_s=time_s)
 
     def values(self, path, data, *, time_s=None, frame=None):
         for r in self.recorders:

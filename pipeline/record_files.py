@@ -6,6 +6,7 @@ The backends are imported only when asked for, so ``--no-log`` never loads rerun
 from __future__ import annotations
 
 import hashlib
+import os
 import time
 import uuid
 from collections.abc import Iterator, Sequence
@@ -28,20 +29,35 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def provenance(plan_path: Path | None, inputs: Sequence[Path], run_id: str) -> dict[str, dict[str, str]]:
+def new_run_id() -> str:
+    """A run id: the .rrd's recording id, the MCAP's msc.run run_id and summary.json's run_id."""
+    return uuid.uuid4().hex
+
+
+def _relative(path: Path, base: Path | None) -> str:
+    """``path`` relative to the run folder ``base`` (POSIX separators), so that a log names its inputs
+    the same way on every machine; as given when no base is known."""
+    if base is None:
+        return Path(path).as_posix()
+    return Path(os.path.relpath(Path(path).absolute(), Path(base).absolute())).as_posix()
+
+
+def provenance(plan_path: Path | None, inputs: Sequence[Path], run_id: str | None = None,
+               relative_to: Path | None = None) -> dict[str, dict[str, str]]:
     """Metadata records: ``msc.run`` (version, run id, plan path, text and sha256) and ``msc.inputs``
-    (input path -> sha256), so a schedule can be traced back to its photos."""
+    (input path -> sha256), so a schedule can be traced back to its photos. Paths are relative to the
+    run folder ``relative_to`` (the folder the logs are in), never absolute paths of this machine."""
     run = {
         "msc_version": __version__,
-        "run_id": run_id,
+        "run_id": run_id or new_run_id(),
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     if plan_path is not None:
         plan_path = Path(plan_path)
-        run["plan_path"] = str(plan_path)
+        run["plan_path"] = _relative(plan_path, relative_to)
         run["plan_sha256"] = sha256_file(plan_path)
         run["plan_text"] = plan_path.read_text(encoding="utf-8", errors="replace")
-    return {"msc.run": run, "msc.inputs": {str(Path(p)): sha256_file(p) for p in inputs}}
+    return {"msc.run": run, "msc.inputs": {_relative(Path(p), relative_to): sha256_file(p) for p in inputs}}
 
 
 @contextmanager
@@ -52,20 +68,27 @@ def open_recorders(
     rrd: bool = True,
     mcap: bool = True,
     name: str = "run",
+    layout: str = "run",
+    info: dict[str, dict[str, str]] | None = None,
 ) -> Iterator[Any]:
     """Yield one recorder that writes ``out_dir/<name>.rrd`` and ``out_dir/<name>.mcap`` (either can be off).
 
     The plan text, its sha256 and every input file's sha256 are stored first (MCAP metadata, and a
-    static markdown document ``metadata/...`` in rerun). Both files are flushed and closed on every
-    way out, including exceptions and KeyboardInterrupt; with both off, yields ``NULL_RECORDER``.
+    static markdown document ``metadata/...`` in rerun); ``info`` is a ``provenance(...)`` made by the
+    caller (so that summary.json names the same run id), else it is made here with paths relative to
+    ``out_dir``. ``layout`` picks the rerun blueprint (``run`` or ``reconstruct``). The recorder's
+    ``provenance`` attribute holds the records. Both files are flushed and closed on every way out,
+    including exceptions and KeyboardInterrupt; with both off, yields ``NULL_RECORDER``.
     """
     out_dir = Path(out_dir)
     if not (rrd or mcap):
         yield NULL_RECORDER
         return
-    info = provenance(plan_path, inputs, run_id=uuid.uuid4().hex)  # hashes first: a missing input fails early
+    if info is None:  # hashes first: a missing input fails early
+        info = provenance(plan_path, inputs, relative_to=out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fan = FanoutRecorder([])
+    fan.provenance = info
     backends = fan.recorders  # filled in place, so a failure while opening still closes what opened
     try:
         if mcap:
@@ -77,9 +100,10 @@ def open_recorders(
         if rrd:
             from .record_rerun import RerunRecorder
 
-            backends.append(RerunRecorder(out_dir / f"{name}.rrd", recording_id=info["msc.run"]["run_id"]))
-        for name, data in info.items():
-            fan.metadata(name, data)
+            backends.append(RerunRecorder(out_dir / f"{name}.rrd", recording_id=info["msc.run"]["run_id"],
+                                          layout=layout))
+        for record, data in info.items():
+            fan.metadata(record, data)
         yield fan
     finally:
         fan.close()

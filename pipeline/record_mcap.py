@@ -3,11 +3,15 @@
 Every recorder call becomes JSON messages with a JSON schema (``jsonschema`` + ``json`` encodings),
 on topic ``"/" + path``. Our own schemas are named ``msc.*``; images and text use Foxglove's
 well-known ``foxglove.CompressedImage`` and ``foxglove.Log`` (with a few extra fields that Foxglove
-ignores), and every line record is mirrored as a ``foxglove.SceneUpdate`` on ``/scene/<path>`` so
-that Foxglove's 3D panel can draw the body. The schemas are listed in docs/logging.md.
+ignores). Every line record in metres is mirrored as a complete ``foxglove.SceneUpdate`` on
+``/scene/<path>`` (frame ``body``) so that Foxglove's 3D panel can draw the body; overlays in a
+photo's pixels (paths below an image path, ``extract/photo/outline``) are mirrored instead as
+``foxglove.ImageAnnotations`` on ``/annotations/<path>``, stamped with their photo's time, so that
+Foxglove's Image panel draws them on the photo. The schemas are listed in docs/logging.md.
 
-Times: ``log_time`` is the simulation time in ns (``time_s * 1e9``, clamped at 0), 0 for records
-with no simulation time (photos by frame, settings, text, stage events); ``publish_time`` is the
+Times: ``log_time`` is the simulation time in ns (``time_s * 1e9``, clamped at 0); photos are stamped
+at their frame times (``image(..., time_s=)``); 0 for records with no time (settings, text, stage
+events, a photo logged without a time); ``publish_time`` is the
 wall clock (ns since the Unix epoch); ``sequence`` counts messages in write order, so a reader can
 restore the call order exactly. Exact values travel in the JSON body (``time_s``, ``frame``): JSON
 floats are written with ``repr`` and read back bit for bit.
@@ -36,19 +40,68 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from . import __version__
-from .record import _StageTimer
+from .record import IMAGE_PATHS, _StageTimer, image_parent
 
 CHUNK_SIZE = 64 * 1024
 STAGE_TOPIC = "/stages"
 SCENE_PREFIX = "/scene"
+ANNOTATION_PREFIX = "/annotations"
 
 _NUM = {"type": "number"}
 _OPT_NUM = {"type": ["number", "null"]}
 _OPT_INT = {"type": ["integer", "null"]}
-_TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
+_TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+         "required": ["sec", "nsec"]}
 _POINT2 = {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}
-_COLOR = {"type": "object", "properties": {k: _NUM for k in "rgba"}}
-_POINT3 = {"type": "object", "properties": {k: _NUM for k in "xyz"}}
+_COLOR = {"type": "object", "properties": {k: _NUM for k in "rgba"}, "required": list("rgba")}
+_POINT3 = {"type": "object", "properties": {k: _NUM for k in "xyz"}, "required": list("xyz")}
+_POINT2D = {"type": "object", "properties": {k: _NUM for k in "xy"}, "required": list("xy")}
+_QUAT = {"type": "object", "properties": {k: _NUM for k in "xyzw"}, "required": list("xyzw")}
+_POSE = {"type": "object", "properties": {"position": _POINT3, "orientation": _QUAT}, "required": ["position", "orientation"]}
+_ARRAY = {"type": "array"}
+_LINE = {
+    "type": "object",
+    "properties": {
+        "type": {"type": "integer", "description": "0 LINE_STRIP, 1 LINE_LOOP, 2 LINE_LIST"},
+        "pose": _POSE,
+        "thickness": _NUM,
+        "scale_invariant": {"type": "boolean"},
+        "points": {"type": "array", "items": _POINT3},
+        "color": _COLOR,
+        "colors": _ARRAY,
+        "indices": _ARRAY,
+    },
+    "required": ["type", "pose", "thickness", "scale_invariant", "points", "color", "colors", "indices"],
+}
+_PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
+_ENTITY = {
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "frame_id": {"type": "string"},
+        "id": {"type": "string"},
+        "lifetime": _TIME,
+        "frame_locked": {"type": "boolean"},
+        "metadata": {"type": "array", "items": {"type": "object", "properties": {
+            "key": {"type": "string"}, "value": {"type": "string"}}, "required": ["key", "value"]}},
+        **{name: _ARRAY for name in _PRIMITIVES if name != "lines"},
+        "lines": {"type": "array", "items": _LINE},
+    },
+    "required": ["timestamp", "frame_id", "id", "lifetime", "frame_locked", "metadata", *_PRIMITIVES],
+}
+_POINTS_ANNOTATION = {
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "type": {"type": "integer", "description": "1 POINTS, 2 LINE_LOOP, 3 LINE_STRIP, 4 LINE_LIST"},
+        "points": {"type": "array", "items": _POINT2D},
+        "outline_color": _COLOR,
+        "outline_colors": _ARRAY,
+        "fill_color": _COLOR,
+        "thickness": _NUM,
+    },
+    "required": ["timestamp", "type", "points", "outline_color", "outline_colors", "fill_color", "thickness"],
+}
 
 #: JSON schemas by name; docs/logging.md documents each field.
 SCHEMAS: dict[str, dict] = {
@@ -104,8 +157,10 @@ SCHEMAS: dict[str, dict] = {
         },
         "required": ["name", "event", "wall_s"],
     },
-    # Trimmed copies of Foxglove's published JSON schemas (foxglove-sdk: schemas/jsonschema/*.json),
-    # plus our extra fields (frame, level_name), which Foxglove ignores.
+    # Foxglove's well-known schemas (foxglove-sdk schemas/jsonschema/*.json), trimmed to the fields msc
+    # writes, with the same types and required fields; the messages carry every required field of the
+    # official schemas (tests/test_foxglove_schemas.py validates a real run against them). The extra
+    # fields (time_s, frame, level_name) are allowed by the official schemas and ignored by Foxglove.
     "foxglove.CompressedImage": {
         "title": "foxglove.CompressedImage",
         "type": "object",
@@ -114,8 +169,10 @@ SCHEMAS: dict[str, dict] = {
             "frame_id": {"type": "string"},
             "data": {"type": "string", "contentEncoding": "base64"},
             "format": {"type": "string"},
+            "time_s": _OPT_NUM,
             "frame": _OPT_INT,
         },
+        "required": ["timestamp", "frame_id", "data", "format"],
     },
     "foxglove.Log": {
         "title": "foxglove.Log",
@@ -129,39 +186,27 @@ SCHEMAS: dict[str, dict] = {
             "line": {"type": "integer"},
             "level_name": {"type": "string"},
         },
+        "required": ["timestamp", "level", "message", "name", "file", "line"],
     },
     "foxglove.SceneUpdate": {
         "title": "foxglove.SceneUpdate",
         "type": "object",
         "properties": {
             "deletions": {"type": "array"},
-            "entities": {
-                "type": "array",
-                "items": {
-                    "type": "object",
-                    "properties": {
-                        "timestamp": _TIME,
-                        "frame_id": {"type": "string"},
-                        "id": {"type": "string"},
-                        "frame_locked": {"type": "boolean"},
-                        "lines": {
-                            "type": "array",
-                            "items": {
-                                "type": "object",
-                                "properties": {
-                                    "type": {"type": "integer", "description": "0 LINE_STRIP"},
-                                    "pose": {"type": "object"},
-                                    "thickness": _NUM,
-                                    "scale_invariant": {"type": "boolean"},
-                                    "points": {"type": "array", "items": _POINT3},
-                                    "color": _COLOR,
-                                },
-                            },
-                        },
-                    },
-                },
-            },
+            "entities": {"type": "array", "items": _ENTITY},
         },
+        "required": ["deletions", "entities"],
+    },
+    "foxglove.ImageAnnotations": {
+        "title": "foxglove.ImageAnnotations",
+        "description": "Pixel overlays of a photo (msc logs them under the image path), in the photo's pixels.",
+        "type": "object",
+        "properties": {
+            "circles": {"type": "array"},
+            "points": {"type": "array", "items": _POINTS_ANNOTATION},
+            "texts": {"type": "array"},
+        },
+        "required": ["circles", "points", "texts"],
     },
 }
 
@@ -213,6 +258,35 @@ def png_bytes(image: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
+def scene_line(points: list[dict], color: dict | None = None) -> dict:
+    """A complete foxglove.LinePrimitive (LINE_STRIP) through points {x, y, z} in m."""
+    return {
+        "type": 0,
+        "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+        "thickness": 2.0,
+        "scale_invariant": True,
+        "points": points,
+        "color": color or {"r": 0.2, "g": 0.6, "b": 1.0, "a": 1.0},
+        "colors": [],
+        "indices": [],
+    }
+
+
+def scene_entity(path: str, time_s: float | None, lines: list[dict]) -> dict:
+    """A complete foxglove.SceneEntity in frame ``body`` (metres, y up, z = 0), replacing the previous
+    entity of the same id (the path) on its topic."""
+    return {
+        "timestamp": _stamp(time_s),
+        "frame_id": "body",
+        "id": path,
+        "lifetime": {"sec": 0, "nsec": 0},
+        "frame_locked": False,
+        "metadata": [{"key": "units", "value": "m"}],
+        **{name: [] for name in _PRIMITIVES},
+        "lines": lines,
+    }
+
+
 class McapRecorder(_StageTimer):
     """Writes every recorder call into an MCAP file (see the module docstring and docs/logging.md).
 
@@ -232,6 +306,8 @@ class McapRecorder(_StageTimer):
         self._channels: dict[tuple, int] = {}
         self._sequence = 0
         self._scene_updates = scene_updates
+        self._images: set[str] = set(IMAGE_PATHS)
+        self._image_times: dict[tuple, float] = {}  # (image path, frame) -> photo time, for its overlays
         self.closed = False
 
     # -- plumbing -----------------------------------------------------------------------------------
@@ -284,42 +360,66 @@ class McapRecorder(_StageTimer):
 
     def points(self, path, points, *, time_s=None, frame=None):
         cid = self._channel(self._topic(path), "msc.Points2D")
-        self._write(cid, _ns(time_s), _dumps({"time_s": time_s, "frame": frame, "points": np.asarray(points)}))
+        pts = np.asarray(points)
+        self._write(cid, _ns(time_s), _dumps({"time_s": time_s, "frame": frame, "points": pts}))
+        if self._scene_updates and self.image_of(path) is not None:
+            self._annotation(path, [pts], 1, time_s, frame)
 
     def lines(self, path, strips, *, time_s=None, frame=None):
         arrays = [np.asarray(s) for s in strips]
         cid = self._channel(self._topic(path), "msc.Lines2D")
         self._write(cid, _ns(time_s), _dumps({"time_s": time_s, "frame": frame, "strips": arrays}))
-        if self._scene_updates:
-            sid = self._channel(SCENE_PREFIX + self._topic(path), "foxglove.SceneUpdate")
-            entity = {
-                "timestamp": _stamp(time_s),
-                "frame_id": "body",
-                "id": path,
-                "frame_locked": False,
-                "lines": [
-                    {
-                        "type": 0,
-                        "thickness": 2.0,
-                        "scale_invariant": True,
-                        "color": {"r": 0.2, "g": 0.6, "b": 1.0, "a": 1.0},
-                        "points": [{"x": float(p[0]), "y": float(p[1]), "z": 0.0} for p in np.reshape(a, (-1, 2))],
-                    }
-                    for a in arrays
-                ],
-            }
-            self._write(sid, _ns(time_s), _dumps({"deletions": [], "entities": [entity]}))
+        if not self._scene_updates:
+            return
+        if self.image_of(path) is not None:  # pixels of a photo: drawn on the photo, never in the 3D scene
+            self._annotation(path, arrays, 3, time_s, frame)
+            return
+        sid = self._channel(SCENE_PREFIX + self._topic(path), "foxglove.SceneUpdate")
+        lines = [scene_line([{"x": float(p[0]), "y": float(p[1]), "z": 0.0} for p in np.reshape(a, (-1, 2))])
+                 for a in arrays]
+        self._write(sid, _ns(time_s), _dumps({"deletions": [], "entities": [scene_entity(path, time_s, lines)]}))
 
-    def image(self, path, image, *, frame=None):
+    def image_of(self, path: str) -> str | None:
+        """The logged image that ``path`` is an overlay of (an ancestor path), or None (metres)."""
+        return image_parent(path, self._images)
+
+    def _annotation(self, path, arrays, kind: int, time_s, frame) -> None:
+        """A foxglove.ImageAnnotations message on /annotations/<path>, stamped like its photo."""
+        image = self.image_of(path)
+        if time_s is None:
+            time_s = self._image_times.get((image, frame))
+        stamp = _stamp(time_s)
+        color = {"r": 1.0, "g": 0.2, "b": 0.2, "a": 1.0} if kind == 3 else {"r": 0.2, "g": 1.0, "b": 0.2, "a": 1.0}
+        body = {
+            "circles": [],
+            "points": [
+                {"timestamp": stamp, "type": kind,
+                 "points": [{"x": float(p[0]), "y": float(p[1])} for p in np.reshape(a, (-1, 2))],
+                 "outline_color": color, "outline_colors": [], "fill_color": color, "thickness": 2.0}
+                for a in arrays
+            ],
+            "texts": [],
+            "time_s": time_s,
+            "frame": frame,
+        }
+        aid = self._channel(ANNOTATION_PREFIX + self._topic(path), "foxglove.ImageAnnotations")
+        self._write(aid, _ns(time_s), _dumps(body))
+
+    def image(self, path, image, *, frame=None, time_s=None):
+        path = path.strip("/")
+        self._images.add(path)
+        if frame is not None and time_s is not None:
+            self._image_times[(path, frame)] = float(time_s)
         cid = self._channel(self._topic(path), "foxglove.CompressedImage")
         body = {
-            "timestamp": _stamp(None),
+            "timestamp": _stamp(time_s),
             "frame_id": path,
             "format": "png",
             "data": base64.b64encode(png_bytes(image)).decode("ascii"),
+            "time_s": time_s,
             "frame": frame,
         }
-        self._write(cid, 0, _dumps(body))
+        self._write(cid, _ns(time_s), _dumps(body))
 
     def values(self, path, data, *, time_s=None, frame=None):
         cid = self._channel(self._topic(path), "msc.Values")

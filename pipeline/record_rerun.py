@@ -1,13 +1,16 @@
 """rerun backend of the recorder (the only module that imports ``rerun``).
 
 Writes an .rrd file through an explicit ``rr.RecordingStream`` (no global state) with a default
-blueprint stored in the file: the body's 2D shape, the photo with its overlay, time series of the
-pressures and of the forces, and the text log. Timelines: ``time_s`` (a duration, simulation
-seconds) and ``frame`` (a sequence, the photo index). Series go in bulk through ``send_columns``.
+blueprint stored in the file, one per kind of file (``run_blueprint``: the body, the pressure alone,
+the errors, the forces per node; ``reconstruct_blueprint``: the photo with its overlay, the fit
+residual, the body). The body is drawn in metres with y up (a static flip transform per entity; the
+logged values are msc's own). Timelines: ``time_s`` (a duration, simulation seconds; photos at their
+frame times) and ``frame`` (a sequence, the photo index). Series go in bulk through ``send_columns``.
 """
 
 from __future__ import annotations
 
+import re
 import uuid
 from collections.abc import Mapping
 from pathlib import Path
@@ -16,7 +19,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from .record import _StageTimer
+from . import atomic
+from .record import IMAGE_PATHS, _StageTimer, image_parent
 
 _LEVELS = {
     "debug": rr.TextLogLevel.DEBUG,
@@ -29,28 +33,98 @@ _LEVELS = {
 }
 
 
-def default_blueprint() -> rrb.Blueprint:
-    """Shape and photo on the left; pressures, forces, constraints and the log on the right.
+#: rerun's 2D views draw y down (image convention) and ignore view coordinates; msc's world frame has y
+#: up. Each metre-space 2D entity gets this static transform, so the viewer shows the body upright
+#: while the logged values stay msc's own (a point's y is the same number in the file and in msc).
+Y_UP = rr.Transform3D(scale=[1.0, -1.0, 1.0])
+#: A series with more channels than this, named ``node<k>.<component>``, is logged per node as
+#: ``<path>/node<k>`` (grouped per node); only the last node's first two components (its position, or
+#: the force on it: the ANCF dof order is x, y, r_x1, r_x2, r_y1, r_y2) are shown by default, the
+#: others are one click away in the legend or the blueprint panel.
+MAX_SERIES_SHOWN = 8
+_NODE_NAME = re.compile(r"^(node\d+)[._](.+)$")
 
-    The photo view shows ``extract/photo`` and anything logged under it (overlays in pixels,
-    e.g. ``extract/photo/outline``); the shape view shows every other 2D entity (in m).
-    """
-    shape = rrb.Spatial2DView(origin="/", name="Shape (m)", contents=["+ /**", "- /extract/photo/**"])
-    photo = rrb.Spatial2DView(origin="/extract/photo", name="Photo")
-    pressures = rrb.TimeSeriesView(origin="/pressure", name="Pressures (Pa)")
-    forces = rrb.TimeSeriesView(
-        origin="/inverse",
-        name="Forces and multipliers",
-        contents=["+ /inverse/multipliers/**", "+ /inverse/support_reactions/**", "+ /inverse/actuation/**"],
+
+def _series_view(name: str, *paths: str) -> rrb.TimeSeriesView:
+    return rrb.TimeSeriesView(origin="/", name=name, contents=[f"+ /{p}/**" for p in paths])
+
+
+def _body_view() -> rrb.Spatial2DView:
+    """Every 2D entity in metres (y up through their transforms); the images and their overlays not."""
+    return rrb.Spatial2DView(origin="/", name="Body (m, y up)", contents=["+ /**", *[f"- /{p}/**" for p in IMAGE_PATHS]])
+
+
+def _log_view() -> rrb.TextLogView:
+    return rrb.TextLogView(origin="/", name="Log")
+
+
+def run_blueprint() -> rrb.Blueprint:
+    """`msc control`'s run.rrd: the body (m, y up) and the log on the left; the pressure alone, the
+    errors, and the forces and constraints (per node) on the right. No photo view: a run has none."""
+    shape = _body_view()
+    pressure = _series_view("Pressure (Pa)", "pressure/channels")
+    errors = rrb.Tabs(
+        _series_view("Tracking error (m)", "forward/tracking_error_m", "pressure/tracking_error_m",
+                     "pressure/keyframe_error_m"),
+        _series_view("Residual and gradient error (-)", "pressure/residual", "forward/gradient_error"),
+        name="Errors",
     )
-    constraints = rrb.TimeSeriesView(origin="/trajectory", name="Constraints")
+    forces = rrb.Tabs(
+        _series_view("Actuation Q_ca per node (N, N m)", "inverse/actuation"),
+        _series_view("Multipliers per node", "inverse/multipliers"),
+        _series_view("Support reactions", "inverse/support_reactions"),
+        _series_view("Constraints f(t) per node (m, -)", "trajectory/constraints"),
+        _series_view("Coordinates q per node (m, -)", "inverse/q"),
+        name="Forces and constraints",
+    )
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(shape, photo),
-            rrb.Vertical(pressures, forces, rrb.Tabs(constraints, rrb.TextLogView(origin="/", name="Log"))),
+            rrb.Vertical(shape, _log_view(), row_shares=[3, 1]),
+            rrb.Vertical(pressure, errors, forces),
+            column_shares=[1, 1],
         ),
         collapse_panels=True,
     )
+
+
+def reconstruct_blueprint() -> rrb.Blueprint:
+    """`msc reconstruct`'s log: the photo with its overlay (and the mask in a tab), the fit residual,
+    and the reconstructed body (m, y up) with the log."""
+    photo = rrb.Tabs(
+        rrb.Spatial2DView(origin="/extract/photo", name="Photo with overlay (px)"),
+        rrb.Spatial2DView(origin="/extract/mask", name="Mask (px)"),
+        name="Photos",
+    )
+    shape = _body_view()
+    residual = _series_view("Fit residual (m)", "reconstruct/residual_m")
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(photo, residual, row_shares=[3, 1]),
+            rrb.Vertical(shape, _log_view(), row_shares=[3, 1]),
+        ),
+        collapse_panels=True,
+    )
+
+
+BLUEPRINTS = {"run": run_blueprint, "reconstruct": reconstruct_blueprint}
+
+
+def default_blueprint(layout: str = "run") -> rrb.Blueprint:
+    """The blueprint stored in a file: ``run`` (msc control) or ``reconstruct`` (msc reconstruct)."""
+    return BLUEPRINTS[layout]()
+
+
+def node_groups(names) -> dict[str, list[tuple[int, str]]] | None:
+    """``node<k>.<component>`` channel names grouped per node (in order), or None if they are not."""
+    if names is None:
+        return None
+    groups: dict[str, list[tuple[int, str]]] = {}
+    for i, name in enumerate(names):
+        m = _NODE_NAME.match(str(name))
+        if m is None:
+            return None
+        groups.setdefault(m.group(1), []).append((i, m.group(2)))
+    return groups
 
 
 class RerunRecorder(_StageTimer):
@@ -60,18 +134,35 @@ class RerunRecorder(_StageTimer):
     ----------
     path : the .rrd file (created or overwritten; its folder must exist).
     recording_id : shared with the MCAP log so the two can be matched (random if None).
-    blueprint : the default blueprint stored in the file (``default_blueprint()`` if None).
+    blueprint : the default blueprint stored in the file (``default_blueprint(layout)`` if None).
+    layout : ``run`` (msc control) or ``reconstruct`` (msc reconstruct): which blueprint.
     """
 
     def __init__(
-        self, path: str | Path, *, recording_id: str | None = None, blueprint: rrb.Blueprint | None = None
+        self, path: str | Path, *, recording_id: str | None = None, blueprint: rrb.Blueprint | None = None,
+        layout: str = "run",
     ) -> None:
         self.path = Path(path)
+        if not self.path.parent.is_dir():
+            raise FileNotFoundError(2, "no such folder", str(self.path.parent))
         self.recording_id = recording_id or uuid.uuid4().hex
         self._rec = rr.RecordingStream("msc", recording_id=self.recording_id)
-        self._rec.save(str(self.path), default_blueprint=blueprint or default_blueprint())
+        # In memory, written by close() with msc's own atomic writer: rerun's file sink dies on a full disk
+        # and every later log call then blocks forever (a hang that Ctrl-C cannot end); a memory sink
+        # cannot fail, and the write at the end raises OSError like any other file.
+        self._memory = self._rec.memory_recording()
+        self._rec.send_blueprint(blueprint or default_blueprint(layout), make_active=False, make_default=True)
         self._rec.set_log_tick_enabled(False)  # keep the wall-clock log_time, drop the tick counter
+        self._images: set[str] = set(IMAGE_PATHS)
+        self._flipped: set[str] = set()
         self.closed = False
+
+    def _y_up(self, path: str) -> None:
+        """Give a metre-space 2D entity (not an image's overlay) the static y-up transform (once)."""
+        in_pixels = path.strip("/") in self._images or image_parent(path, self._images) is not None
+        if path not in self._flipped and not in_pixels:
+            self._flipped.add(path)
+            self._rec.log(path, Y_UP, static=True)
 
     def _at(self, time_s: float | None, frame: int | None) -> bool:
         """Set the timelines for one row; True if the row has any time (else it is logged static)."""
@@ -88,23 +179,40 @@ class RerunRecorder(_StageTimer):
         if v.shape[0] != t.shape[0] or v.ndim not in (1, 2):
             raise ValueError(f"series {path}: values {v.shape} do not match times {t.shape}")
         ns = np.round(t * 1e9).astype("int64").astype("timedelta64[ns]")
-        self._rec.send_columns(
-            path, indexes=[rr.TimeColumn("time_s", duration=ns)], columns=rr.Scalars.columns(scalars=v)
-        )
-        if names is not None:
-            self._rec.log(path, rr.SeriesLines(names=[str(n) for n in names]), static=True)
+        groups = node_groups(names) if v.ndim == 2 and v.shape[1] > MAX_SERIES_SHOWN else None
+        if groups is None:
+            self._rec.send_columns(
+                path, indexes=[rr.TimeColumn("time_s", duration=ns)], columns=rr.Scalars.columns(scalars=v)
+            )
+            if names is not None:
+                self._rec.log(path, rr.SeriesLines(names=[str(n) for n in names]), static=True)
+            return
+        # grouped per node; the parent keeps the full channel list (static) for the selection panel
+        self._rec.log(path, rr.AnyValues(channels=[str(n) for n in names]), static=True)
+        last = list(groups)[-1]
+        for node, members in groups.items():
+            columns = v[:, [i for i, _ in members]]
+            child = f"{path.rstrip('/')}/{node}"
+            self._rec.send_columns(
+                child, indexes=[rr.TimeColumn("time_s", duration=ns)], columns=rr.Scalars.columns(scalars=columns)
+            )
+            shown = [node == last and k < 2 for k in range(len(members))]
+            self._rec.log(child, rr.SeriesLines(names=[c for _, c in members], visible_series=shown), static=True)
 
     def points(self, path, points, *, time_s=None, frame=None):
+        self._y_up(path)
         timed = self._at(time_s, frame)
         self._rec.log(path, rr.Points2D(np.asarray(points, dtype=float).reshape(-1, 2), radii=-2.0), static=not timed)
 
     def lines(self, path, strips, *, time_s=None, frame=None):
+        self._y_up(path)
         timed = self._at(time_s, frame)
         arrays = [np.asarray(s, dtype=float).reshape(-1, 2) for s in strips]
         self._rec.log(path, rr.LineStrips2D(arrays, radii=-1.5), static=not timed)
 
-    def image(self, path, image, *, frame=None):
-        timed = self._at(None, frame)
+    def image(self, path, image, *, frame=None, time_s=None):
+        self._images.add(path.strip("/"))
+        timed = self._at(time_s, frame)
         img = np.asarray(image)
         if img.dtype == bool:
             img = img.astype(np.uint8) * 255
@@ -133,7 +241,6 @@ class RerunRecorder(_StageTimer):
         suffix = "" if event == "start" else f" ({seconds:.3f} s)"
         self._rec.log("stages", rr.TextLog(f"stage {name}: {event}{suffix}", level=level))
         self._rec.log(f"stages/{name}", rr.AnyValues(event=event, wall_s=float(seconds)))
-        self._rec.flush()
 
     def metadata(self, name: str, data: Mapping[str, str]) -> None:
         """A static markdown document ``metadata/<name>``; long or multi-line values become code blocks."""
@@ -149,12 +256,15 @@ class RerunRecorder(_StageTimer):
         )
 
     def flush(self) -> None:
-        if not self.closed:
-            self._rec.flush()
+        """Nothing to do: the recording is in memory until close()."""
 
     def close(self) -> None:
-        """Flush and close the file (writes its footer); safe to call twice."""
+        """Write the .rrd (atomically: a failed write leaves no partial file, and an earlier file stays);
+        safe to call twice. Raises OSError when the file cannot be written (a full disk)."""
         if self.closed:
             return
         self.closed = True
+        self._rec.flush()
+        data = self._memory.drain_as_bytes()
         self._rec.disconnect()
+        atomic.write_bytes(self.path, data)

@@ -10,18 +10,20 @@ from __future__ import annotations
 import base64
 import io
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .errors import InputError
 from .record import Record
-from .record_mcap import SCENE_PREFIX, STAGE_TOPIC, read_mcap
+from .record_mcap import ANNOTATION_PREFIX, SCENE_PREFIX, STAGE_TOPIC, read_mcap
 from . import atomic
 
 
-class ReplayError(Exception):
+class ReplayError(InputError):
     """A log that cannot be read, or a request that does not fit it; the message names the file."""
 
 
@@ -56,7 +58,16 @@ class Message:
     data: bytes
 
     def decoded(self) -> dict:
-        return json.loads(self.data)
+        """The JSON object of the message; ReplayError when it is not one (a log of another tool)."""
+        try:
+            body = json.loads(self.data)
+        except (ValueError, RecursionError) as exc:  # UnicodeDecodeError is a ValueError
+            raise ReplayError(f"topic {self.topic}, message {self.sequence}: not a JSON message "
+                              f"({type(exc).__name__}); this is not an msc run log") from None
+        if not isinstance(body, dict):
+            raise ReplayError(f"topic {self.topic}, message {self.sequence}: a JSON {type(body).__name__}, not the "
+                              "object an msc run log holds; this is not an msc run log")
+        return body
 
 
 @dataclass
@@ -93,7 +104,11 @@ def read_run(path: str | Path) -> RunLog:
 
 def _time_s(body: dict) -> float | None:
     t = body.get("time_s")
-    return None if t is None else float(t)
+    if t is None:
+        return None
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
+        raise ReplayError(f"a message's time_s is {t!r}, not a finite number of seconds; this is not an msc run log")
+    return float(t)
 
 
 def channels(run: RunLog) -> list[ChannelInfo]:
@@ -153,7 +168,9 @@ def series_table(
     times, rows = [], []
     for m in msgs:
         d = m.decoded()
-        t = float(d["time_s"])
+        t = _time_s(d)
+        if t is None:
+            raise ReplayError(f"{run.path}: topic {topic}: a sample has no time_s")
         if (start_s is not None and t < start_s) or (end_s is not None and t > end_s):
             continue
         times.append(t)
@@ -171,12 +188,18 @@ def series_table(
     return names, np.asarray(times, dtype=float), values
 
 
+def finite_or_none(values: np.ndarray) -> list:
+    """Rows of values as lists, NaN and infinities as None (an empty CSV cell, JSON null)."""
+    return [[x if math.isfinite(x) else None for x in row] for row in np.asarray(values, float).tolist()]
+
+
 def write_csv(path: str | Path, names: Sequence[str], times_s: np.ndarray, values: np.ndarray) -> None:
-    """``time_s,<names...>`` with exact (shortest round-trip) floats; written atomically."""
+    """``time_s,<names...>`` with exact (shortest round-trip) floats, a NaN or infinite value as an empty
+    cell; written atomically."""
     path = Path(path)
     lines = [",".join(["time_s", *names])]
-    for t, row in zip(times_s.tolist(), values.tolist()):
-        lines.append(",".join(repr(x) for x in [t, *row]))
+    for t, row in zip(times_s.tolist(), finite_or_none(values)):
+        lines.append(",".join("" if x is None else repr(x) for x in [t, *row]))
     _atomic_write(path, ("\n".join(lines) + "\n").encode())
 
 
@@ -199,16 +222,23 @@ def _decode_png(b64: str) -> np.ndarray:
     return np.ascontiguousarray(img[:, :, ::-1]) if img.ndim == 3 else img
 
 
+def _derived(m: Message) -> bool:
+    """A mirror that the recorder derives from another record (not a recorder call of its own)."""
+    return (m.schema == "foxglove.SceneUpdate" and m.topic.startswith(SCENE_PREFIX + "/")) or (
+        m.schema == "foxglove.ImageAnnotations" and m.topic.startswith(ANNOTATION_PREFIX + "/"))
+
+
 def records(run: RunLog) -> list[Record]:
     """The recorder calls that produced the log, as ``MemoryRecorder`` records, in call order.
 
     Arrays come back as float64 (points, lines, series) or uint8 (images); ``values`` dicts come back
-    as JSON (numpy arrays as lists). Derived ``/scene/*`` mirrors are skipped.
+    as JSON (numpy arrays as lists). Derived mirrors (``/scene/*`` SceneUpdates, ``/annotations/*``
+    ImageAnnotations) are skipped.
     """
     out: list[Record] = []
     pending: dict[int, tuple] = {}  # channel key -> (times, values) of a series call being assembled
     for m in run.messages:
-        if m.schema == "foxglove.SceneUpdate" and m.topic.startswith(SCENE_PREFIX + "/"):
+        if _derived(m):
             continue
         d = m.decoded()
         path = m.topic[1:]
@@ -220,7 +250,7 @@ def records(run: RunLog) -> list[Record]:
                 out.append(rec)
                 pending[key] = rec
             rec = pending[key]
-            rec.extra["times_s"].append(d["time_s"])
+            rec.extra["times_s"].append(_time_s(d))
             rec.data.append(d["value"] if "value" in d else d["values"])
             if d["sample"] == d["count"] - 1:
                 rec.data = np.asarray(rec.data, dtype=float)
@@ -228,14 +258,14 @@ def records(run: RunLog) -> list[Record]:
                 del pending[key]
         elif m.schema == "msc.Points2D":
             pts = np.asarray(d["points"], dtype=float).reshape(-1, 2)
-            out.append(Record("points", path, pts, d.get("time_s"), d.get("frame")))
+            out.append(Record("points", path, pts, _time_s(d), d.get("frame")))
         elif m.schema == "msc.Lines2D":
             strips = [np.asarray(s, dtype=float).reshape(-1, 2) for s in d["strips"]]
-            out.append(Record("lines", path, strips, d.get("time_s"), d.get("frame")))
+            out.append(Record("lines", path, strips, _time_s(d), d.get("frame")))
         elif m.schema == "foxglove.CompressedImage":
-            out.append(Record("image", path, _decode_png(d["data"]), None, d.get("frame")))
+            out.append(Record("image", path, _decode_png(d["data"]), _time_s(d), d.get("frame")))
         elif m.schema == "msc.Values":
-            out.append(Record("values", path, d["data"], d.get("time_s"), d.get("frame")))
+            out.append(Record("values", path, d["data"], _time_s(d), d.get("frame")))
         elif m.schema == "foxglove.Log":
             out.append(Record("text", path, d["message"], extra={"level": d.get("level_name", "info")}))
         elif m.schema == "msc.Stage":
@@ -257,7 +287,7 @@ def replay_into(run: RunLog, recorder) -> None:
         elif r.kind == "lines":
             recorder.lines(r.path, r.data, time_s=r.time_s, frame=r.frame)
         elif r.kind == "image":
-            recorder.image(r.path, r.data, frame=r.frame)
+            recorder.image(r.path, r.data, frame=r.frame, time_s=r.time_s)
         elif r.kind == "values":
             recorder.values(r.path, r.data, time_s=r.time_s, frame=r.frame)
         elif r.kind == "text":
@@ -271,14 +301,47 @@ def replay_into(run: RunLog, recorder) -> None:
             recorder.metadata(name, data)
 
 
+def layout_of(run: RunLog) -> str:
+    """The rerun blueprint that fits the log: ``reconstruct`` for an msc reconstruct log (photos and
+    shapes, no inverse dynamics), else ``run``."""
+    topics = run.topics()
+    if any(t.startswith(("/extract", "/reconstruct")) for t in topics) and not any(
+            t.startswith(("/inverse", "/pressure")) for t in topics):
+        return "reconstruct"
+    return "run"
+
+
+def summary(run: RunLog) -> dict:
+    """What ``msc replay LOG`` prints, as a JSON-able dict (``msc replay --json``)."""
+    meta = run.metadata.get("msc.run", {})
+    span = time_range(run)
+    return {
+        "schema": "msc.replay/1",
+        "log": str(run.path),
+        "complete": run.complete,
+        "library": run.library,
+        "run": {k: v for k, v in meta.items() if k != "plan_text"},
+        "inputs": run.metadata.get("msc.inputs", {}),
+        "time_range_s": None if span is None else list(span),
+        "stages": [{"name": s.name, "status": s.status, "wall_s": s.wall_s} for s in stages(run)],
+        "channels": [
+            {"topic": c.topic, "schema": c.schema, "messages": c.count, "start_s": c.start_s, "end_s": c.end_s,
+             "names": None if c.names is None else list(c.names)}
+            for c in channels(run)
+        ],
+    }
+
+
 def to_rrd(run: RunLog, rrd_path: str | Path) -> Path:
-    """Convert a log to an .rrd (with the default blueprint); written to a temp file, then renamed."""
+    """Convert a log to an .rrd (with the blueprint of its kind, ``layout_of``); written to a temp file,
+    then renamed."""
     from .record_rerun import RerunRecorder
 
     rrd_path = Path(rrd_path)
     try:
         with atomic.atomic_path(rrd_path, suffix=".rrd") as tmp:
-            rec = RerunRecorder(tmp, recording_id=run.metadata.get("msc.run", {}).get("run_id"))
+            rec = RerunRecorder(tmp, recording_id=run.metadata.get("msc.run", {}).get("run_id"),
+                                layout=layout_of(run))
             try:
                 replay_into(run, rec)
             finally:

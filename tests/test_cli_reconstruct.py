@@ -137,6 +137,7 @@ def test_photo_folder_calls_the_imaging_stage(tmp_path, monkeypatch):
         height_m: float
         images: list
         warnings: tuple = ()
+        gravity_direction: tuple | None = None
 
         def frame_info(self):
             return [{"image": p.name, "coverage": 0.99, "columns": {"pressure_pa": 1000.0 * k}}
@@ -171,9 +172,9 @@ def test_photo_folder_calls_the_imaging_stage(tmp_path, monkeypatch):
     assert doc["frames"][1]["image"] == "b.png" and doc["frames"][1]["coverage"] == 0.99
     np.testing.assert_array_equal(read_frame_columns(out)["pressure_pa"], [0.0, 1000.0])
     out.unlink()
-    result = run(folder, "--out", out)
-    assert_clean_error(result, 1, folder, out)
-    assert "no scale" in result.output
+    result = run(folder, "--out", out)  # photos without --length, --scale or --marker-size: a usage error
+    assert_clean_error(result, 2, folder, out)
+    assert "--length" in result.output and "--scale" in result.output
 
 
 def test_output_folder_that_cannot_hold_the_logs_is_a_clear_error(tmp_path):

@@ -171,7 +171,9 @@ def test_open_recorders_writes_both_with_provenance(tmp_path):
     meta = run.metadata["msc.run"]
     assert meta["plan_sha256"] == hashlib.sha256(plan.read_bytes()).hexdigest()
     assert meta["plan_text"] == plan.read_text() and meta["msc_version"]
-    assert run.metadata["msc.inputs"] == {str(p): hashlib.sha256(p.read_bytes()).hexdigest() for p in photos}
+    # inputs are named relative to the run folder (no absolute path of this machine), hashes as they were
+    assert run.metadata["msc.inputs"] == {f"../{p.name}": hashlib.sha256(p.read_bytes()).hexdigest() for p in photos}
+    assert meta["plan_path"] == "../plan.yaml"
     assert run.attachments["plan.yaml"] == plan.read_bytes()
     reader = RrdReader(str(run_dir / "run.rrd"))
     assert reader.recordings()[0].recording_id == meta["run_id"]  # the two logs name the same run

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import atomic
+from .. import __version__, atomic
 from .stage import PressureResult, pressure_summary
 
 
@@ -19,17 +19,49 @@ def pressure_csv_text(result: PressureResult) -> str:
     return "\n".join([header] + rows) + "\n"
 
 
-def write_pressure_outputs(result: PressureResult, out_dir: Path, figures: str = "png") -> dict:
+#: pressure.json's layout; a reader checks it before it reads the file.
+SCHEMA = "msc.pressure/1"
+#: summary keys that pressure.json states once under its own name (channels, mode, weighting, method).
+_SAME_AS = {"pressure_channels": "channels", "pressure_mode": "mode", "pressure_weighting": "weighting",
+            "pressure_method": "method"}
+
+
+def schedule_checks(result: PressureResult) -> tuple[dict, list[str]]:
+    """Slew rate against max_rate_pa_s, time on a bound, vacuum: pipeline.export.check_schedule."""
+    from ..export import check_schedule
+
+    if len(result.times_s) < 2:
+        return {}, []
+    return check_schedule(result.times_s, result.pressures_pa, result.channel_names, result.bounds)
+
+
+def write_pressure_outputs(result: PressureResult, out_dir: Path, figures: str = "png",
+                           provenance: dict | None = None) -> dict:
     """Write pressure.csv, pressure.json and the figures ("png", "svg", "pdf" or "none") into out_dir
-    (atomically); return the summary figures."""
+    (atomically); return the summary figures (with ``pressure_checks`` and ``pressure_warnings``).
+
+    pressure.json: ``schema`` msc.pressure/1, the msc version and the run's provenance (run id, plan
+    and input hashes, when given), every key once, numbers rounded to 12 significant digits.
+    """
+    from ..export import clean_numbers
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     atomic.write_text(out / "pressure.csv", pressure_csv_text(result))
     summary = pressure_summary(result)
+    checks, warnings = schedule_checks(result)
+    summary["pressure_checks"] = checks
+    summary["pressure_warnings"] = warnings
+    prov = dict(provenance or {})
     meta = {
+        "schema": SCHEMA,
+        "msc_version": prov.pop("msc_version", None) or __version__,
+        **{k: prov[k] for k in ("run_id", "plan_path", "plan_sha256", "inputs") if k in prov},
         "channels": list(result.channel_names),
         "units": "Pa",
+        "pressure_reference": "gauge (relative to the atmosphere around the actuator)",
         "time_units": "s",
+        "method": result.method,
         "mode": result.mode,
         "weighting": result.weighting,
         "bounds": result.bounds,
@@ -39,9 +71,9 @@ def write_pressure_outputs(result: PressureResult, out_dir: Path, figures: str =
         "residual_definition": "|Q_sd - beta p| / |Q_sd| per sample (weighting compliance: |S K^-1 (Q_sd - beta p)| / |S K^-1 Q_sd|); pressure_residual = ratio of norms over the run",
         "sign_convention": "chambers: p > 0 inflates the cavity; face patches: p > 0 pushes into the body",
         "forward_message": result.forward_message,
-        **summary,
+        **{k: v for k, v in summary.items() if k not in _SAME_AS},
     }
-    atomic.write_text(out / "pressure.json", json.dumps(meta, indent=2) + "\n")
+    atomic.write_text(out / "pressure.json", json.dumps(clean_numbers(meta), indent=2) + "\n")
     files = ["pressure.csv", "pressure.json"]
     if figures != "none":
         from .. import figures as fg
