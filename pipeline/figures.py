@@ -230,3 +230,56 @@ def series_plot(times_s, values, ylabel: str, title: str, labels: Sequence[str] 
         ax.legend(fontsize="small")
     ax.grid(alpha=0.3)
     return fig
+
+
+# --- calibration -------------------------------------------------------------------------------------
+def calibration_curve(curve: dict, title: str, pressure_label: str = "pressure (kPa, gauge)"):
+    """Measured and predicted response against pressure (one panel per component, one unit each), with
+    the 95 % band of the prediction. curve: the ``curve`` of a Calibration (pressure_pa, values,
+    band_95, measured_pressure_pa, measured, predicted_at_measured; kind bend_deg, curvature_1_per_m or
+    tip_m)."""
+    kind = curve["kind"]
+    panels = {"bend_deg": [("tip rotation (deg)", 1.0)], "curvature_1_per_m": [("curvature (1/m)", 1.0)],
+              "tip_m": [("tip x (mm)", 1e3), ("tip y (mm)", 1e3)]}[kind]
+    fig, axes = _figure(7, 4 if len(panels) == 1 else 6, rows=len(panels))
+    p = 1e-3 * np.asarray(curve["pressure_pa"])
+    Y, band = np.asarray(curve["values"], float), np.asarray(curve["band_95"], float)
+    pm = 1e-3 * np.asarray(curve["measured_pressure_pa"])
+    meas, pred = np.asarray(curve["measured"], float), np.asarray(curve["predicted_at_measured"], float)
+    for j, (ax, (label, scale)) in enumerate(zip(axes, panels)):
+        ax.plot(p, scale * Y[:, j], color="C0", label="model (fitted)")
+        if np.all(np.isfinite(band[:, j])):
+            ax.fill_between(p, scale * (Y[:, j] - band[:, j]), scale * (Y[:, j] + band[:, j]), color="C0", alpha=0.2,
+                            lw=0, label="95 % band")
+        ax.plot(pm, scale * meas[:, j], "o", color="C3", ms=5, label="measured")
+        ax.plot(pm, scale * pred[:, j], "x", color="C0", ms=6, label="model at the measured pressures")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(title, fontsize="medium")
+    axes[0].legend(fontsize="small")
+    axes[-1].set_xlabel(pressure_label)
+    return fig
+
+
+# --- sweeps (msc sweep --uncertainty) ----------------------------------------------------------------
+def pressure_band(times_s, median_pa, p05_pa, p95_pa, channel_names: Sequence[str], nominal_pa=None,
+                  n_samples: int | None = None):
+    """A sweep's pressure schedules per channel (kPa): the 5-95 % band of the samples, their median and
+    the nominal run. median_pa, p05_pa, p95_pa, nominal_pa: (n_t, n_ch) in Pa."""
+    fig, (ax,) = _figure(7, 4)
+    t_ms = MS * np.asarray(times_s)
+    for k, name in enumerate(channel_names):
+        color = f"C{k % 10}"
+        ax.fill_between(t_ms, 1e-3 * np.asarray(p05_pa)[:, k], 1e-3 * np.asarray(p95_pa)[:, k], color=color,
+                        alpha=0.25, lw=0, label=f"{name}: 5-95 % of the samples")
+        ax.plot(t_ms, 1e-3 * np.asarray(median_pa)[:, k], color=color, label=f"{name}: median")
+        if nominal_pa is not None:
+            ax.plot(t_ms, 1e-3 * np.asarray(nominal_pa)[:, k], color="0.15", ls="--", lw=1, label=f"{name}: nominal")
+    ax.set_xlabel("time (ms)")
+    ax.set_ylabel("pressure (kPa, gauge)")
+    count = f" ({n_samples} samples)" if n_samples else ""
+    ax.set_title(f"Actuation pressure: median and 5-95 % band{count}", fontsize="medium")
+    if len(channel_names) <= 4:
+        ax.legend(fontsize="small")
+    ax.grid(alpha=0.3)
+    return fig

@@ -40,6 +40,7 @@ fixed (left) end, Gaussian blur, sensor noise and, for the JPEG sets, compressio
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 import os
 import sys
 import textwrap
@@ -415,10 +416,10 @@ def pneunet_section(lines=("main",) * 8) -> SimpleNamespace:
     return SimpleNamespace(mode="shared" if len(set(lines)) == 1 else "per_line", chambers=chambers, points=[])
 
 
-def pneunet_model(n_elements: int = SIM_ELEMENTS, lines=("main",) * 8):
+def pneunet_model(n_elements: int = SIM_ELEMENTS, lines=("main",) * 8, material: Material = PNEUNET_MATERIAL):
     """(mesh, model, layout) of the demo body on n_elements (straight stress-free reference)."""
     mesh = Mesh.straight(n_elements, PNEUNET_LENGTH_M, PNEUNET_HEIGHT_M, PNEUNET_WIDTH_M)
-    return mesh, build_model(mesh, PNEUNET_MATERIAL, PNEUNET_GRAVITY), build_layout(mesh, pneunet_section(lines))
+    return mesh, build_model(mesh, material, PNEUNET_GRAVITY), build_layout(mesh, pneunet_section(lines))
 
 
 def field_nodes(mesh: Mesh, q: np.ndarray, x1) -> np.ndarray:
@@ -477,10 +478,10 @@ def simulate_pneunet(histories, lines=("main",) * 8, times_s=PHOTO_TIMES_S, dt_s
     return mesh, model, layout, sol.q, q0
 
 
-def static_pneunet(pressures_pa, lines=("main",) * 8):
+def static_pneunet(pressures_pa, lines=("main",) * 8, material: Material = PNEUNET_MATERIAL):
     """Static equilibria under gravity at each row of pressures_pa (n, n_ch), each load-stepped from the
     straight reference (solve_static's default), so every state is independent of the others."""
-    mesh, model, layout = pneunet_model(SIM_ELEMENTS, lines)
+    mesh, model, layout = pneunet_model(SIM_ELEMENTS, lines, material)
     qs = [solve_static(model, clamped_dofs(0), pressures_pa=p, chamber_blocks=layout.element_blocks).q
           for p in np.atleast_2d(pressures_pa)]
     return mesh, model, layout, np.array(qs)
@@ -536,7 +537,8 @@ def write_pressure_plan(folder: Path, title: str, lines, rest_q: np.ndarray, sam
 
 def render_pressure_set(folder: Path, description: str, mesh: Mesh, layout, times_s, qs, seed: int,
                         channels: dict, history: dict, lines, columns: dict | None = None,
-                        sample_interval_s: float = 1e-4, pressure_extra: str = "") -> dict:
+                        sample_interval_s: float = 1e-4, pressure_extra: str = "",
+                        material: Material = PNEUNET_MATERIAL) -> dict:
     """Photos of the 16-element states qs, ground truth on 8 elements (+ fine_mesh), pressure_truth.json
     and plan.yaml. channels: name -> pressure at each photo (Pa); history: the function and dense table."""
     folder = Path(folder)
@@ -571,12 +573,12 @@ def render_pressure_set(folder: Path, description: str, mesh: Mesh, layout, time
         **history,
         "body": {"length_m": mesh.length_m, "height_m": mesh.height_m, "width_m": mesh.width_m,
                  "reference": "straight (stress-free), clamped horizontal at x = 0 (node 1)"},
-        "material": {"youngs_modulus_pa": PNEUNET_MATERIAL.youngs_modulus_pa,
-                     "poissons_ratio": PNEUNET_MATERIAL.poissons_ratio,
-                     "density_kg_m3": PNEUNET_MATERIAL.density_kg_m3,
-                     "viscosity_pa_s": PNEUNET_MATERIAL.viscosity_pa_s,
-                     "bulk_viscosity_pa_s": PNEUNET_MATERIAL.bulk_viscosity_pa_s,
-                     "law": PNEUNET_MATERIAL.law, "poisson_split": PNEUNET_MATERIAL.poisson_split},
+        "material": {"youngs_modulus_pa": material.youngs_modulus_pa,
+                     "poissons_ratio": material.poissons_ratio,
+                     "density_kg_m3": material.density_kg_m3,
+                     "viscosity_pa_s": material.viscosity_pa_s,
+                     "bulk_viscosity_pa_s": material.bulk_viscosity_pa_s,
+                     "law": material.law, "poisson_split": material.poisson_split},
         "gravity_m_s2": list(PNEUNET_GRAVITY),
         "chambers": [{"x1_start_m": a, "x1_end_m": b, "offset_m": CHAMBER_OFFSET_M, "height_m": CHAMBER_HEIGHT_M,
                       "line": line} for (a, b), line in zip(CHAMBER_X1_M, lines)],
@@ -673,8 +675,44 @@ def render_pneunet_ramp(folder: Path = HERE / "pneunet_ramp", seed: int = 20254)
         sample_interval_s=1e-3)
 
 
+#: The calibration set: an actuator softer than the plan's guess (the paper's silicone, 1.2 MPa), photographed
+#: at rest after each pressure step, and the same states measured as a bending table with a protractor.
+CALIBRATION_MATERIAL = replace(PNEUNET_MATERIAL, youngs_modulus_pa=8.0e5)
+CALIBRATION_PRESSURES_PA = np.array([0.0, 30e3, 60e3, 100e3, 140e3, 180e3, 220e3])
+#: Scatter of the protractor readings of bending.csv (degrees, one standard deviation).
+PROTRACTOR_SCATTER_DEG = 0.5
+
+
+def render_pneunet_calibration(folder: Path = HERE / "pneunet_calibration", seed: int = 20255) -> dict:
+    p = CALIBRATION_PRESSURES_PA
+    mesh, _, layout, qs = static_pneunet(p[:, None], material=CALIBRATION_MATERIAL)
+    times = np.arange(len(p)) * 1.0
+    history = {"static": {"function": "static equilibria under gravity at the listed shared pressures, one photo "
+                                      "per pressure step (time = k s, a lab log); no dynamics",
+                          "solver": "pipeline.integrate.solve_static (default settings: load stepping from the "
+                                    "straight reference), each frame on its own"}}
+    truth = render_pressure_set(
+        folder, f"PneuNet actuator of effective Young's modulus {CALIBRATION_MATERIAL.youngs_modulus_pa / 1e6:g} MPa "
+        "(the plan guesses the paper's 1.2 MPa: `msc calibrate` finds the true one) at rest under gravity at known "
+        f"shared pressures {', '.join(f'{v / 1e3:g}' for v in p)} kPa", mesh, layout, times, qs, seed, {"shared": p},
+        history, ("main",) * 8, columns={"pressure_pa": p}, sample_interval_s=1e-2,
+        pressure_extra="  fit: {dynamic: false}   # photos taken at rest: the quasi-static fit alone\n",
+        material=CALIBRATION_MATERIAL)
+    rng = np.random.default_rng(seed + 1)
+    rest = tip_rotation_deg(qs[0])
+    bends = [tip_rotation_deg(q) - rest for q in qs]
+    rows = "".join(f"{pk:g},{b + rng.normal(0.0, PROTRACTOR_SCATTER_DEG):.1f}\n" for pk, b in zip(p, bends))
+    write_atomic(folder / "bending.csv", (
+        f"# Tip rotation against the rest state of the photographed actuator (E = "
+        f"{CALIBRATION_MATERIAL.youngs_modulus_pa:g} Pa), read with a protractor: the true values plus Gaussian "
+        f"noise of {PROTRACTOR_SCATTER_DEG:g} deg, rounded to 0.1 deg. Written by sample_images/render.py.\n"
+        "pressure_pa,bend_deg\n" + rows).encode())
+    return truth
+
+
 def render_pressure() -> None:
-    for render_set in (render_pneunet_dynamic, render_pneunet_two_groups, render_pneunet_static, render_pneunet_ramp):
+    for render_set in (render_pneunet_dynamic, render_pneunet_two_groups, render_pneunet_static, render_pneunet_ramp,
+                       render_pneunet_calibration):
         render_set()
 
 

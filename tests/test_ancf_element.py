@@ -1,5 +1,5 @@
 """Element-level proof of the planar ANCF beam (pipeline.ancf): shape functions, mass and gravity in
-closed form (ancf-reference.md section 1), patch tests, finite-difference checks of every Jacobian,
+closed form (docs/element.md), patch tests, finite-difference checks of every Jacobian,
 and the invariants of Navier-Stokes damping. References are closed forms and invariants, never
 today's output of the code."""
 
@@ -127,7 +127,7 @@ def test_shape_gradients_match_central_differences():
     np.testing.assert_allclose(g[..., 1], fd2, atol=1e-8)
 
 
-# --- mass and gravity in closed form (ancf-reference.md 1a, 1b) -----------------------------------
+# --- mass and gravity in closed form (closed forms, docs/element.md) -----------------------------------
 def straight_mass_bar(l: float, h: float, w: float) -> np.ndarray:
     A = w * h
     m = np.array(
@@ -243,7 +243,7 @@ def test_reference_tangent_has_exactly_three_rigid_modes(geometry):
 @pytest.mark.parametrize("split", [True, False], ids=["split", "plain"])
 def test_homogeneous_stretch_gives_analytic_end_forces(split):
     """F = diag(1.05, b) with b such that S22 = 0 (plane stress): the only nonzero nodal forces are
-    the axial end forces -/+ P11 A on the root/tip position x-dofs; P11 = F11 E E11 (ancf-reference B2:
+    the axial end forces -/+ P11 A on the root/tip position x-dofs; P11 = F11 E E11 (the uniaxial closed form:
     193.725 N for the paper's beam)."""
     material = Material(poisson_split=split)
     E, nu = material.youngs_modulus_pa, material.poissons_ratio
@@ -314,7 +314,7 @@ def test_sparse_and_dense_jacobians_agree():
         np.testing.assert_allclose(sparse.toarray(), dense, rtol=1e-13, atol=1e-9)
 
 
-# --- damping invariants (ancf-reference B8) -----------------------------------------------------------
+# --- damping invariants (Navier-Stokes damping, paper Sect. 9: rigid motion dissipates nothing) -------------
 @pytest.mark.parametrize("geometry", ["straight", "tapered"], ids=["straight", "tapered"])
 @pytest.mark.parametrize("bulk", [0.0, 2e4], ids=["mu", "mu+lambda_v"])
 def test_damping_invariants(geometry, bulk):

@@ -23,7 +23,7 @@ from pipeline.ancf import (
 E_PA = 1.2e6
 
 
-# --- slender linear cantilever: convergence and Poisson locking (ancf-reference 2c) ----------------
+# --- slender linear cantilever: convergence and Poisson locking (docs/element.md, Poisson locking) ----------------
 def linear_tip_ratio(n: int, material: Material, length=1.0, height=0.01, width=0.015) -> float:
     """delta / delta_EB for a centreline tip load, linearized at the reference (K(e_o) u = F)."""
     mesh = Mesh.straight(n, length, height, width)
@@ -120,7 +120,7 @@ def test_paper_beam_plain_gcm_is_poisson_locked():
     assert 0.755 < ratio < 0.80
 
 
-# --- large-deflection elastica (ancf-reference B6) ---------------------------------------------------------
+# --- large-deflection elastica (Bisshopp-Drucker, tests/elastica.py) ---------------------------------------------------------
 @pytest.mark.parametrize("k", [1.0, 2.0, 5.0, 10.0], ids=lambda k: f"k{k:g}")
 def test_own_elastica_matches_published_table(k):
     table = {1.0: (0.05643, 0.30172, 0.46135), 2.0: (0.16064, 0.49346, 0.78175),

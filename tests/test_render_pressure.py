@@ -21,7 +21,7 @@ from pipeline.integrate import Loads, integrate, solve_static
 from pipeline.pressure import build_layout
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_images"
-SETS = ("pneunet_dynamic", "pneunet_two_groups", "pneunet_static", "pneunet_ramp")
+SETS = ("pneunet_dynamic", "pneunet_two_groups", "pneunet_static", "pneunet_ramp", "pneunet_calibration")
 
 
 def load(name: str) -> SimpleNamespace:
@@ -107,7 +107,8 @@ def test_stored_tip_rotations_and_the_range_reached(photo_set):
     s = photo_set
     rotations = [tip_rotation_deg(q) for q in fine_q(s.shapes)]
     np.testing.assert_allclose(rotations, [f["tip_rotation_deg"] for f in s.truth["frames"]], atol=1e-3)
-    assert 5.0 < rotations[0] < 8.0  # the rest photo sags under gravity (6.3 deg)
+    soft = s.folder.name == "pneunet_calibration"  # E = 0.8 MPa: 1.5 x the sag of the others
+    assert (8.0 < rotations[0] < 11.0) if soft else (5.0 < rotations[0] < 8.0)  # the rest photo sags (6.3 deg)
     if s.folder.name != "pneunet_two_groups":
         assert 60.0 < rotations[-1] < 120.0
 
@@ -141,10 +142,11 @@ def test_the_recorded_pressure_drives_the_body_through_the_photos(name):
     assert np.abs(positions(qs)[-1] - positions(qs)[0]).max() > 0.05  # and the body moved
 
 
-def test_static_frames_are_equilibria_at_their_pressures():
+@pytest.mark.parametrize("name", ["pneunet_static", "pneunet_calibration"])
+def test_static_frames_are_equilibria_at_their_pressures(name):
     """Q_k(q) + Q_g + p K q = 0 on the free dofs for every stored state (measured 1e-12 N), and a
-    pressure 1 % off leaves a residual far above that."""
-    s = load("pneunet_static")
+    pressure 1 % off leaves a residual far above that (the calibration set at its own E, 0.8 MPa)."""
+    s = load(name)
     mesh, model, layout = simulation_model(s.truth)
     free = np.arange(6, mesh.n_dof)
     scale = np.abs(model.gravity_force).max()
@@ -157,3 +159,16 @@ def test_static_frames_are_equilibria_at_their_pressures():
         assert residual(q, p) < 1e-8 * scale
         if p > 0:
             assert residual(q, 1.01 * p) > 1e-3 * scale
+
+
+def test_the_calibration_table_is_the_photographed_bend_with_protractor_noise():
+    """bending.csv: the tip rotation of every photographed state against the rest photo, within 4 x the
+    stated 0.5 deg scatter (and not equal to it: the noise is there)."""
+    s = load("pneunet_calibration")
+    rows = [r for r in (s.folder / "bending.csv").read_text().splitlines() if r and not r.startswith("#")][1:]
+    table = np.array([[float(v) for v in r.split(",")] for r in rows])
+    rotations = np.array([tip_rotation_deg(q) for q in fine_q(s.shapes)])
+    np.testing.assert_allclose(table[:, 0], [f["pressures_pa"][0] for f in s.truth["frames"]])
+    residual = table[:, 1] - (rotations - rotations[0])
+    assert np.abs(residual).max() < 2.0 and np.abs(residual).max() > 0.05
+    assert s.truth["material"]["youngs_modulus_pa"] == 8e5 and float(s.plan["body"]["material"]["youngs_modulus_pa"]) == 1.2e6

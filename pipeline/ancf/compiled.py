@@ -46,7 +46,10 @@ class FusedLayout(NamedTuple):
     dV: (e, n_q) reference volume weights; D_all: (3, 3) Voigt matrix at every point (D0 of the
     Poisson split, or the plain D); D_mid: (3, 3) the Poisson remainder D - D0 at the middle points
     x2 = 0 (zeros without the split); dV_mid: (e, n_x1) its weights; n_x2: points through the height;
-    mu, lam: the viscosities of sigma_v = 2 mu d + lambda_v tr(d) I (Pa s).
+    mu, lam: the viscosities of sigma_v = 2 mu d + lambda_v tr(d) I (Pa s). hyper_mode: where the
+    incompressible Mooney-Rivlin stress of C10, C01 (Pa) is added: HYPER_NONE (SVK), HYPER_MIDDLE_POINTS
+    (the Poisson split: D_all = D0 at every point, and at the middle points D_mid = -D0 plus the
+    Mooney-Rivlin stress, i.e. W - W0 there) or HYPER_ALL_POINTS (no split; D_all = D_mid = 0).
     """
 
     grad: NDArray
@@ -57,6 +60,12 @@ class FusedLayout(NamedTuple):
     n_x2: int
     mu: float
     lam: float
+    hyper_mode: int = 0
+    c10: float = 0.0
+    c01: float = 0.0
+
+
+HYPER_NONE, HYPER_MIDDLE_POINTS, HYPER_ALL_POINTS = 0, 1, 2
 
 
 def kernel_array(a, dtype=float) -> NDArray:
@@ -66,7 +75,8 @@ def kernel_array(a, dtype=float) -> NDArray:
     return np.require(a, dtype=dtype, requirements=["C", "W"])
 
 
-def make_layout(grad, dV, D_all, D_mid, dV_mid, n_x2: int, mu: float, lam: float) -> FusedLayout:
+def make_layout(grad, dV, D_all, D_mid, dV_mid, n_x2: int, mu: float, lam: float, hyper_mode: int = HYPER_NONE,
+                c10: float = 0.0, c01: float = 0.0) -> FusedLayout:
     """A FusedLayout with contiguous float arrays; D_mid None means no Poisson split (zeros)."""
     n_x1 = dV.shape[1] // n_x2
     if D_mid is None:
@@ -74,7 +84,7 @@ def make_layout(grad, dV, D_all, D_mid, dV_mid, n_x2: int, mu: float, lam: float
     arrays = [np.ascontiguousarray(a, dtype=float) for a in (grad, dV, D_all, D_mid, dV_mid)]
     for a in arrays:
         a.setflags(write=False)
-    return FusedLayout(*arrays, int(n_x2), float(mu), float(lam))
+    return FusedLayout(*arrays, int(n_x2), float(mu), float(lam), int(hyper_mode), float(c10), float(c01))
 
 
 def _variant(fn, suffix: str):
@@ -157,6 +167,28 @@ def _stress(D, E11, E22, G12):
             D[2, 0] * E11 + D[2, 1] * E22 + D[2, 2] * G12)
 
 
+@njit(inline="always")
+def _cauchy_green(F11, F12, F21, F22):
+    """C = F^T F (C11, C22, C12), J = det C, r = 1 / J, C^-1 (I11, I22, I12) and tr C."""
+    C11 = F11 * F11 + F21 * F21
+    C22 = F12 * F12 + F22 * F22
+    C12 = F11 * F12 + F21 * F22
+    J = C11 * C22 - C12 * C12
+    r = 1.0 / J
+    return C11, C22, C12, J, r, C22 * r, C11 * r, -C12 * r, C11 + C22
+
+
+@njit(inline="always")
+def _mooney(F11, F12, F21, F22, c10, c01):
+    """Incompressible plane-stress Mooney-Rivlin PK2 stress (S11, S22, S12):
+    S = 2 C10 (I - C^-1 / J) + 2 C01 (I / J - tr C C^-1 / J + J C^-1), J = det C (material.py)."""
+    C11, C22, C12, J, r, I11, I22, I12, tr = _cauchy_green(F11, F12, F21, F22)
+    S11 = 2.0 * c10 * (1.0 - I11 * r) + 2.0 * c01 * (r - tr * I11 * r + J * I11)
+    S22 = 2.0 * c10 * (1.0 - I22 * r) + 2.0 * c01 * (r - tr * I22 * r + J * I22)
+    S12 = 2.0 * c10 * (-I12 * r) + 2.0 * c01 * (-tr * I12 * r + J * I12)
+    return S11, S22, S12
+
+
 # --- Q_k + Q_v ------------------------------------------------------------------------------------
 @njit(inline="always", fastmath={"contract"})
 def _internal_row(q, qd, t, layout, elastic, viscous, out):
@@ -194,6 +226,11 @@ def _internal_row(q, qd, t, layout, elastic, viscous, out):
                     wm = dV_mid[e, i1]
                     P11, P22, P12 = _stress(D_mid, E11, E22, G12)
                     S11, S22, S12 = S11 + wm * P11, S22 + wm * P22, S12 + wm * P12
+                if elastic and layout.hyper_mode != HYPER_NONE:
+                    wh = w if layout.hyper_mode == HYPER_ALL_POINTS else (dV_mid[e, i1] if i2 == mid else 0.0)
+                    if wh != 0.0:
+                        M11, M22, M12 = _mooney(F11, F12, F21, F22, layout.c10, layout.c01)
+                        S11, S22, S12 = S11 + wh * M11, S22 + wh * M22, S12 + wh * M12
                 _scatter(out, t, b, grad, e, p, F11, F12, F21, F22, S11, S22, S12)
 
 
@@ -275,6 +312,28 @@ def _sandwich(C11, C22, C12, X11, X22, X12):
     return (P11 * C11 + P12 * C12, P21 * C12 + P22 * C22, P11 * C12 + P12 * C22)
 
 
+@njit(inline="always")
+def _add_mooney_tangent(F11, F12, F21, F22, c10, c01, scale, D):
+    """D (3, 3) += scale * d[S11, S22, S12] / d[E11, E22, 2 E12] of _mooney (dC = 2 dE per column):
+    dS = 2 C10 (C^-1 dC C^-1 + C^-1 t) / J + 2 C01 (-I t / J - tr(dC) C^-1 / J + tr C (C^-1 dC C^-1
+    + C^-1 t) / J + J t C^-1 - J C^-1 dC C^-1), t = tr(C^-1 dC)."""
+    C11, C22, C12, J, r, I11, I22, I12, tr = _cauchy_green(F11, F12, F21, F22)
+    for v in range(3):
+        d11 = 2.0 if v == 0 else 0.0
+        d22 = 2.0 if v == 1 else 0.0
+        d12 = 1.0 if v == 2 else 0.0
+        X11, X22, X12 = _sandwich(I11, I22, I12, d11, d22, d12)  # C^-1 dC C^-1
+        t = I11 * d11 + I22 * d22 + 2.0 * I12 * d12
+        trd = d11 + d22
+        a11, a22, a12 = (X11 + I11 * t) * r, (X22 + I22 * t) * r, (X12 + I12 * t) * r
+        b11 = -t * r - trd * I11 * r + tr * a11 + J * t * I11 - J * X11
+        b22 = -t * r - trd * I22 * r + tr * a22 + J * t * I22 - J * X22
+        b12 = -trd * I12 * r + tr * a12 + J * t * I12 - J * X12
+        D[0, v] += scale * (2.0 * c10 * a11 + 2.0 * c01 * b11)
+        D[1, v] += scale * (2.0 * c10 * a22 + 2.0 * c01 * b22)
+        D[2, v] += scale * (2.0 * c10 * a12 + 2.0 * c01 * b12)
+
+
 def _tangent_kernel_py(q, qd, t, layout, elastic, viscous, c_q, c_qd, blocks):
     """blocks[e] += c_q (K_k + K_v) + c_qd C_d at the configuration q[t], qd[t] (blocks (e, 12, 12)).
 
@@ -324,6 +383,12 @@ def _tangent_kernel_py(q, qd, t, layout, elastic, viscous, c_q, c_qd, blocks):
                         for r in range(3):
                             for c in range(3):
                                 D[r, c] += c_q * wm * D_mid[r, c]
+                    if layout.hyper_mode != HYPER_NONE:
+                        wh = w if layout.hyper_mode == HYPER_ALL_POINTS else (dV_mid[e, i1] if i2 == mid else 0.0)
+                        if wh != 0.0:
+                            m11, m22, m12 = _mooney(F11, F12, F21, F22, layout.c10, layout.c01)
+                            S11, S22, S12 = S11 + wh * m11, S22 + wh * m22, S12 + wh * m12
+                            _add_mooney_tangent(F11, F12, F21, F22, layout.c10, layout.c01, c_q * wh, D)
                 has_ds = False
                 if viscous:
                     L11, L12, L21, L22 = _gradient(qd, t, base, grad, e, p)

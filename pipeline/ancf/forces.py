@@ -5,7 +5,7 @@ Pure functions on arrays: no I/O, no logging, no globals. Index letters in einsu
 axis, ``I``/``J``/``K``/``L`` material axis, ``v``/``w`` Voigt component, ``a``/``b`` element dof.
 A leading ``...`` is any batch of configurations (for example every time sample of a trajectory).
 
-Notation (ancf-reference.md sections 1-3):
+Notation (paper Sect. 3.2, 6.1; docs/element.md):
 F = J_e J_o^-1 = sum_k e_k g_k^T, E = (F^T F - I)/2, S = D [E11, E22, 2E12] (2nd Piola-Kirchhoff),
 Q_k = -int (F S) g_k dV_o (Shabana's sign: forces are on the right-hand side of M q'' = Q).
 Viscous: sigma_v = 2 mu d + lambda_v tr(d) I, S_v = J F^-1 sigma_v F^-T.
@@ -67,8 +67,11 @@ def build_quadrature(mesh: Mesh, n_x1: int, n_x2: int) -> Quadrature:
 class BeamModel:
     """Everything the kernels need about one body, precomputed once.
 
-    elastic_parts: ((D, quadrature), ...) integrated and summed; one part for plain GCM, two for the
-    Poisson split (D0 with the full rule, D - D0 with one point through the height).
+    elastic_parts: ((D, quadrature), ...) SVK parts integrated and summed; one part for plain GCM, two
+    for the Poisson split (D0 with the full rule, D - D0 with one point through the height).
+    hyperelastic: None, or (C10, C01, D_sub, quadrature) for the incompressible laws: their stress
+    minus D_sub eps on that rule (Poisson split: elastic_parts = ((D0, full),), the Mooney-Rivlin rest
+    W - W0 on the middle points, D_sub = D0; no split: no SVK part, D_sub = 0 on the full rule).
     mass_matrix: (n_dof, n_dof) constant (ANCF); gravity_force: (n_dof,) constant.
     """
 
@@ -83,6 +86,7 @@ class BeamModel:
     #: what the one-pass compiled kernels need (compiled.FusedLayout, see fused_layout), or None: the
     #: quadrature rules do not line up and the einsum reference kernels are used
     fused_layout: compiled.FusedLayout | None = field(default=None, repr=False)
+    hyperelastic: tuple | None = field(default=None, repr=False)
 
     @property
     def n_dof(self) -> int:
@@ -92,7 +96,17 @@ class BeamModel:
 def build_model(mesh: Mesh, material: Material, gravity_m_s2: ArrayLike = (0.0, -STANDARD_GRAVITY)) -> BeamModel:
     """Precompute quadrature, the mass matrix and the gravity force of a mesh (paper Sect. 6.1, 9)."""
     full = build_quadrature(mesh, *FULL_RULE)
-    if material.poisson_split:
+    hyper = None
+    if material.hyperelastic:
+        c10, c01 = material.mooney_constants()
+        if material.poisson_split:
+            D0, _ = material.split_elasticity_matrices()
+            parts = ((D0, full),)
+            hyper = (c10, c01, D0, build_quadrature(mesh, FULL_RULE[0], 1))
+        else:
+            parts = ()
+            hyper = (c10, c01, np.zeros((3, 3)), full)
+    elif material.poisson_split:
         D0, Dv = material.split_elasticity_matrices()
         parts = ((D0, full), (Dv, build_quadrature(mesh, FULL_RULE[0], 1)))
     else:
@@ -111,7 +125,8 @@ def build_model(mesh: Mesh, material: Material, gravity_m_s2: ArrayLike = (0.0, 
         mass_matrix=assemble_matrix(mesh, M_el, sparse=False),
         gravity_force=assemble_vector(mesh, g_el),
         element_mass_matrices=M_el,
-        fused_layout=fused_layout(mesh, full, parts, material),
+        fused_layout=fused_layout(mesh, full, parts, material, hyper),
+        hyperelastic=hyper,
     )
 
 
@@ -177,13 +192,53 @@ def _nodal_force(P: NDArray, quad: Quadrature) -> NDArray:
     return Q.reshape(Q.shape[:-2] + (12,))
 
 
-# --- elastic forces (GCM, St. Venant-Kirchhoff) -------------------------------------------------
+# --- incompressible Mooney-Rivlin in plane stress (Neo-Hookean: C01 = 0) --------------------------
+def _mooney_energy(C: NDArray, c10: float, c01: float) -> NDArray:
+    """W = C10 (tr C + 1/J - 3) + C01 (tr C / J + J - 3), J = det C (2x2), per point (material.py)."""
+    tr = C[..., 0, 0] + C[..., 1, 1]
+    J = C[..., 0, 0] * C[..., 1, 1] - C[..., 0, 1] * C[..., 1, 0]
+    return c10 * (tr + 1.0 / J - 3.0) + c01 * (tr / J + J - 3.0)
+
+
+def _mooney_pk2(C: NDArray, c10: float, c01: float) -> NDArray:
+    """S = 2 dW/dC = 2 C10 (I - C^-1 / J) + 2 C01 (I / J - tr C C^-1 / J + J C^-1)."""
+    Ci, J = _inv2(C)
+    tr = C[..., 0, 0] + C[..., 1, 1]
+    eye = np.eye(2)
+    J_, tr_ = J[..., None, None], tr[..., None, None]
+    return 2.0 * c10 * (eye - Ci / J_) + 2.0 * c01 * (eye / J_ - tr_ * Ci / J_ + J_ * Ci)
+
+
+def _mooney_tangent(C: NDArray, c10: float, c01: float) -> NDArray:
+    """d[S11, S22, S12] / d[E11, E22, 2 E12] (..., 3, 3) of _mooney_pk2, column by column (dC = 2 dE)."""
+    Ci, J = _inv2(C)
+    tr = C[..., 0, 0] + C[..., 1, 1]
+    eye = np.eye(2)
+    J_, tr_ = J[..., None, None], tr[..., None, None]
+    cols = []
+    for dC in (np.array([[2.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 0.0], [0.0, 2.0]]), np.array([[0.0, 1.0], [1.0, 0.0]])):
+        CdC = Ci @ dC @ Ci
+        t = np.einsum("...IJ,JI->...", Ci, dC)[..., None, None]  # tr(C^-1 dC)
+        d10 = (CdC + Ci * t) / J_
+        d01 = -eye * t / J_ - np.trace(dC) * Ci / J_ + tr_ * (CdC + Ci * t) / J_ + J_ * t * Ci - J_ * CdC
+        dS = 2.0 * c10 * d10 + 2.0 * c01 * d01
+        cols.append(np.stack([dS[..., 0, 0], dS[..., 1, 1], dS[..., 0, 1]], -1))
+    return np.stack(cols, -1)
+
+
+# --- elastic forces (GCM) ------------------------------------------------------------------------
 def element_elastic_forces(model: BeamModel, e_vec: NDArray) -> NDArray:
     """Element elastic forces Q_k: (..., e, 6, 2) -> (..., e, 12)."""
     out = 0.0
     for D, quad in model.elastic_parts:
         F = deformation_gradient(e_vec, quad)
         S = _from_voigt(np.einsum("vw,...w->...v", D, _voigt(_green_strain(F))))
+        out = out + _nodal_force(F @ S, quad)
+    if model.hyperelastic is not None:
+        c10, c01, D_sub, quad = model.hyperelastic
+        F = deformation_gradient(e_vec, quad)
+        C = np.einsum("...iI,...iJ->...IJ", F, F)
+        S = _mooney_pk2(C, c10, c01) - _from_voigt(np.einsum("vw,...w->...v", D_sub, _voigt(_green_strain(F))))
         out = out + _nodal_force(F @ S, quad)
     return out
 
@@ -194,17 +249,31 @@ def _compiled_path(q: NDArray) -> bool:
     return q.ndim in (1, 2) and q.dtype.kind == "f"
 
 
-def fused_layout(mesh: Mesh, full: Quadrature, parts: tuple, material: Material | None = None):
+def fused_layout(mesh: Mesh, full: Quadrature, parts: tuple, material: Material | None = None, hyper: tuple | None = None):
     """The compiled.FusedLayout of the one-pass kernels, or None if the rules do not line up.
 
     The elastic parts must be D on the full rule (plain GCM), or D0 on the full rule plus D - D0 on
     n_x1 x 1 points that are the middle (x2 = 0) points of the full rule's x1-major columns
     (index i1 * n_x2 + n_x2 // 2, build_quadrature): the 3-point rule through the height contains
     x2 = 0, so the Poisson part reuses F there with its own weights dV_mid (e, n_x1).
-    material: the viscosities (none without it).
+    material: the viscosities (none without it). hyper: BeamModel.hyperelastic (the Mooney-Rivlin
+    stress at the middle points of a split, or at every point without one).
     """
     mu = 0.0 if material is None else material.viscosity_pa_s
     lam = 0.0 if material is None else material.bulk_viscosity_pa_s
+    if hyper is not None:
+        c10, c01, D_sub, quad = hyper
+        n_q = full.x1.size
+        n_x2 = int(np.unique(full.x2).size)
+        if quad is full:  # no split: the hyperelastic stress at every point
+            return compiled.make_layout(full.grad, full.dV, np.zeros((3, 3)), None, None, n_x2, mu, lam,
+                                        hyper_mode=compiled.HYPER_ALL_POINTS, c10=c10, c01=c01)
+        mid = n_x2 // 2
+        tol = 1e-12 * max(mesh.element_length_m, mesh.height_m)
+        if n_q % quad.x1.size or np.abs(full.x1[mid::n_x2] - quad.x1).max() > tol or np.abs(quad.x2).max() > tol:
+            return None
+        return compiled.make_layout(full.grad, full.dV, D_sub, -D_sub, quad.dV, n_x2, mu, lam,
+                                    hyper_mode=compiled.HYPER_MIDDLE_POINTS, c10=c10, c01=c01)
     if parts[0][1] is not full:
         return None
     D_all = parts[0][0]
@@ -281,6 +350,13 @@ def strain_energy(model: BeamModel, q: NDArray) -> NDArray:
     for D, quad in model.elastic_parts:
         eps = _voigt(_green_strain(deformation_gradient(e_vec, quad)))
         U = U + 0.5 * np.einsum("eq,...eqv,vw,...eqw->...", quad.dV, eps, D, eps)
+    if model.hyperelastic is not None:
+        c10, c01, D_sub, quad = model.hyperelastic
+        F = deformation_gradient(e_vec, quad)
+        eps = _voigt(_green_strain(F))
+        W = _mooney_energy(np.einsum("...iI,...iJ->...IJ", F, F), c10, c01)
+        W = W - 0.5 * np.einsum("...v,vw,...w->...", eps, D_sub, eps)
+        U = U + np.einsum("eq,...eq->...", quad.dV, W)
     return U
 
 
@@ -293,6 +369,17 @@ def element_elastic_tangent(model: BeamModel, e_vec: NDArray) -> NDArray:
         S = _from_voigt(np.einsum("vw,...w->...v", D, _voigt(_green_strain(F))))
         # optimize: pairwise contraction instead of one nested loop over all indices (5x at 64 elements)
         K_mat = np.einsum("eq,...eqva,vw,...eqwb->...eab", quad.dV, B, D, B, optimize=True)
+        K_geo = np.einsum("eq,eqkI,...eqIJ,eqmJ->...ekm", quad.dV, quad.grad, S, quad.grad, optimize=True)
+        K_geo = np.einsum("...km,ij->...kimj", K_geo, np.eye(2)).reshape(K_mat.shape)
+        out = out + K_mat + K_geo
+    if model.hyperelastic is not None:
+        c10, c01, D_sub, quad = model.hyperelastic
+        F = deformation_gradient(e_vec, quad)
+        B = _strain_jacobian(F, quad.grad)
+        C = np.einsum("...iI,...iJ->...IJ", F, F)
+        S = _mooney_pk2(C, c10, c01) - _from_voigt(np.einsum("vw,...w->...v", D_sub, _voigt(_green_strain(F))))
+        Dh = _mooney_tangent(C, c10, c01) - D_sub
+        K_mat = np.einsum("eq,...eqva,...eqvw,...eqwb->...eab", quad.dV, B, Dh, B, optimize=True)
         K_geo = np.einsum("eq,eqkI,...eqIJ,eqmJ->...ekm", quad.dV, quad.grad, S, quad.grad, optimize=True)
         K_geo = np.einsum("...km,ij->...kimj", K_geo, np.eye(2)).reshape(K_mat.shape)
         out = out + K_mat + K_geo

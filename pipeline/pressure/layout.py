@@ -270,11 +270,12 @@ def build_layout(mesh: Mesh, section: Any) -> PressureLayout:
         if not chambers:
             raise ValueError(f"pressure.mode is {mode!r} but pressure.chambers is empty; describe at least one chamber")
         polys = [chamber_polygon(mesh, c, i) for i, c in enumerate(chambers)]
-        blocks = [chamber_blocks(mesh, p) for p in polys]
+        blocks = [float(_field(c, "effectiveness", 1.0)) * chamber_blocks(mesh, p) for c, p in zip(chambers, polys)]
         lines = [str(_field(c, "line", "main")) for c in chambers]
         desc = [
             {"index": i, "line": lines[i], "polygon_m": polys[i].tolist(),
-             "area_m2": abs(polygon_area(polys[i])), "volume_m3": abs(polygon_area(polys[i])) * mesh.width_m}
+             "area_m2": abs(polygon_area(polys[i])), "volume_m3": abs(polygon_area(polys[i])) * mesh.width_m,
+             "effectiveness": float(_field(chambers[i], "effectiveness", 1.0))}
             for i in range(len(polys))
         ]
         if mode == "shared":

@@ -1,0 +1,104 @@
+"""What a calibration writes: calibration.json (msc.calibration/1), the calibrated plan.yaml and the figure."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__, atomic
+from ..plan import rewritten_plan_text
+from .stage import Calibration
+
+SCHEMA = "msc.calibration/1"
+
+
+def _clean(value):
+    """JSON-safe: nan/inf -> None, numpy -> Python."""
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _clean(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def calibration_document(cal: Calibration, plan_path: Path, input_source: str) -> dict:
+    obs = cal.observations
+    names = cal.parameter_names
+    return _clean({
+        "schema": SCHEMA,
+        "created_by": f"msc {__version__} calibrate",
+        "input": {"kind": obs.kind, "source": input_source, "n_observations": obs.n,
+                  "fitted_observations": [obs.labels[i] for i in cal.fitted_rows],
+                  "channels": list(obs.channel_names), "unit": obs.unit,
+                  "scatter": cal.scatter, "reference": cal.reference,
+                  "bend_sense": "clockwise" if cal.sense > 0 else "counter-clockwise"},
+        "plan": str(plan_path),
+        "fitted": cal.choice.describe(),
+        "parameters": {n: {"value": cal.values[n], "std": cal.std[n], "interval_95": cal.intervals[n],
+                           "jackknife_std": cal.jackknife_std.get(n)} for n in names},
+        "correlation": {"names": names, "matrix": cal.correlation},
+        "fit": {"misfit_rms": cal.misfit_rms, "worst": cal.worst, "cost": cal.fit.cost,
+                "degrees_of_freedom": cal.degrees_of_freedom, "evaluations": cal.fit.evaluations,
+                "message": cal.fit.message, "starts": cal.fit.starts,
+                "note": "misfit in the input's unit (photos: node distance, m; tip: distance, m); the 95 % "
+                        "intervals are s t_0.975 sqrt(diag (J^T J)^-1) with s the residual scale, and assume "
+                        "independent residuals (node errors of one photo are correlated: the jackknife_std of the "
+                        "leave-one-out refits is the better guide there)"},
+        "points": cal.points,
+        "leave_one_out": {"summary": cal.loo_summary, "points": cal.loo},
+        "curve": cal.curve,
+        "warnings": cal.warnings,
+        "units": {"pressure": "Pa (gauge)", "youngs_modulus_pa": "Pa", "chamber_offset_shift_m": "m",
+                  "effectiveness": "1", "mooney_c01_fraction": "1", "bend": "deg", "curvature": "1/m", "length": "m"},
+    })
+
+
+def calibrated_plan(cal: Calibration, plan_path: Path, out_path: Path, input_source: str) -> str:
+    E = cal.values["youngs_modulus_pa"]
+    material = {"youngs_modulus_pa": float(f"{E:.6g}")}
+    if "mooney_c01_fraction" in cal.values:
+        material["mooney_c01_fraction"] = float(f"{cal.values['mooney_c01_fraction']:.6g}")
+    eff = {n[len("effectiveness_"):]: v for n, v in cal.values.items() if n.startswith("effectiveness_")}
+    lo, hi = cal.intervals["youngs_modulus_pa"]
+    header = (f"Calibrated by `msc calibrate` from {input_source} (see calibration.json beside this file).\n"
+              f"Input plan: {plan_path} (unchanged). Fitted: {cal.choice.describe()}.\n"
+              f"youngs_modulus_pa = {E:.5g} Pa (95 % interval {lo:.4g} - {hi:.4g} Pa); misfit "
+              f"{cal.misfit_rms:.3g} {cal.observations.unit} RMS.")
+    return rewritten_plan_text(plan_path, out_path, header, material, cal.values.get("chamber_offset_shift_m", 0.0),
+                               eff or None)
+
+
+def write_calibration(cal: Calibration, plan_path: Path, out_dir: Path, input_source: str,
+                      figures: str = "png", final_dir: Path | None = None) -> list[str]:
+    """Write calibration.json, plan.yaml and calibration.<figures> into out_dir; returns the file names.
+    final_dir: where the files will live (a staged run moves them there): the plan's paths are made
+    relative to it (default out_dir)."""
+    out_dir = Path(out_dir)
+    home = Path(final_dir) if final_dir is not None else out_dir
+    plan_text = calibrated_plan(cal, Path(plan_path), home / "plan.yaml", input_source)
+    doc = calibration_document(cal, Path(plan_path), input_source)
+    atomic.write_text(out_dir / "calibration.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    atomic.write_text(out_dir / "plan.yaml", plan_text)
+    files = ["calibration.json", "plan.yaml"]
+    if figures != "none":
+        from .. import figures as fg
+
+        multi = len(cal.observations.channel_names) > 1
+        label = "largest channel pressure (kPa, gauge)" if multi else "pressure (kPa, gauge)"
+        E = cal.values["youngs_modulus_pa"]
+        title = f"Calibration: E = {E / 1e6:.4g} MPa, misfit {cal.misfit_rms:.3g} {cal.observations.unit} RMS"
+        if cal.observations.kind == "shapes":
+            title = f"Calibration: E = {E / 1e6:.4g} MPa, photo misfit {1e3 * cal.misfit_rms:.3g} mm RMS"
+        with fg.FigureWriter(out_dir, figures) as writer:
+            path = writer.save(fg.calibration_curve(cal.curve, title, label), "calibration")
+        files.append(path.name)
+    return files
