@@ -371,15 +371,36 @@ def dynamic_fit(
     except ConvergenceError as exc:
         raise ConvergenceError(f"dynamic pressure fit: a trial schedule could not be simulated ({exc})") from None
     sim = simulate(sol.x, False)
-    n_fit = W.shape[0] * (len(key_times_s) - 1)
-    sigma2 = float(np.sum(sol.fun[:n_fit] ** 2)) / max(n_fit - sol.x.size, 1)  # residual variance, m^2
-    JtJ = sol.jac.T @ sol.jac
-    try:
-        covariance = sigma2 * np.linalg.pinv(JtJ, rcond=1e-12)
-    except np.linalg.LinAlgError:
-        covariance = None
+    covariance = _schedule_covariance(sol.jac, sol.fun, W.shape[0], len(key_times_s) - 1)
     return ScheduleFit(knots, coefficients(sol.x), at_keyframes(sim.q), sim, int(sol.nfev), float(sol.cost),
                        str(sol.message), covariance)
+
+
+def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: int, n_keyframes: int) -> NDArray | None:
+    """Covariance of the schedule's coefficients: the classical s^2 (J^T J)^-1 plus the cluster-robust
+    (sandwich) estimate with one cluster per keyframe, A^-1 (sum_k J_k^T r_k r_k^T J_k) A^-1 n_k / (n_k - 1),
+    A = J^T J (J includes the curvature penalty rows, which act as the prior and are not a cluster).
+
+    The classical estimate takes every node residual as independent noise, but a photo's reconstruction
+    errors are smooth along the body: one error per photo, not per node. The sandwich lets each photo's
+    whole residual count as one draw. On the fast rendered sets the pressure at the last photo, which
+    only that photo sees, is still 2-4 of these standard deviations off (docs/pressure.md): the error
+    there is a bias of the extraction, which no residual statistics can see.
+    """
+    n_fit = rows_per_keyframe * n_keyframes
+    try:
+        A_inv = np.linalg.pinv(J.T @ J, rcond=1e-12)
+    except np.linalg.LinAlgError:
+        return None
+    sigma2 = float(np.sum(r[:n_fit] ** 2)) / max(n_fit - J.shape[1], 1)  # residual variance, m^2
+    classical = sigma2 * A_inv
+    meat = np.zeros((J.shape[1], J.shape[1]))
+    for k in range(n_keyframes):
+        rows = slice(k * rows_per_keyframe, (k + 1) * rows_per_keyframe)
+        g = J[rows].T @ r[rows]
+        meat += np.outer(g, g)
+    sandwich = A_inv @ meat @ A_inv * (n_keyframes / max(n_keyframes - 1, 1))
+    return classical + sandwich
 
 
 def schedule_from_keyframes(static: list[KeyframeFit], times_s: NDArray) -> NDArray:

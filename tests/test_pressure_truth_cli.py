@@ -1,0 +1,89 @@
+"""Pressure as the unknown, end to end on generated truth (issue "Pressure as the unknown"): photos rendered
+from known pressure histories through msc's forward model (sample_images/render.py) go through the whole
+CLI (msc reconstruct, msc control with method fit), and the recovered schedule is compared with the known
+one at the photo times, and the body it drives with the true shapes."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "sample_images"
+runner = CliRunner(env={"COLUMNS": "200"})
+
+
+def run_set(name: str, folder: Path) -> tuple[dict, dict]:
+    """(summary.json, pressure_truth.json) of msc reconstruct + msc control on the set (the plan as shipped,
+    without the forward check of the generalized forces, which this test does not look at)."""
+    src = SAMPLES / name
+    r = runner.invoke(app, ["reconstruct", str(src), "--length", "0.112", "--elements", "16",
+                            "--out", str(folder / "shapes.json"), "--no-log", "-q"])
+    assert r.exit_code == 0, r.output
+    plan = (src / "plan.yaml").read_text().replace("solver: {time_step_s: 1.0e-4}",
+                                                  "solver: {time_step_s: 1.0e-4, forward_check: false}")
+    assert "forward_check: false" in plan
+    (folder / "plan.yaml").write_text(plan)
+    r = runner.invoke(app, ["control", str(folder / "plan.yaml"), "--out", str(folder / "run"), "--no-log", "-q"])
+    assert r.exit_code == 0, r.output
+    return (json.loads((folder / "run" / "summary.json").read_text()),
+            json.loads((src / "pressure_truth.json").read_text()))
+
+
+def errors(summary: dict, truth: dict) -> np.ndarray:
+    """Per keyframe, the worst channel's |recovered - true| as a share of the peak true pressure."""
+    peak = max(max(abs(v) for v in f["pressures_pa"]) for f in truth["frames"])
+    return np.array([max(abs(a - b) for a, b in zip(f["pressures_pa"], t["pressures_pa"])) / peak
+                     for f, t in zip(summary["keyframe_fit"], truth["frames"])])
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            cache[name] = run_set(name, tmp_path_factory.mktemp(name))
+        return cache[name]
+
+    return get
+
+
+def test_static_photos_give_the_pressures_within_half_a_percent(results):
+    """The quasi-static fit of photos at rest at 0-350 kPa: within 0.5 % of the peak (measured 0.16 %)."""
+    summary, truth = results("pneunet_static")
+    assert summary["pressure_method"] == "fit" and not summary["unreachable_keyframes"]
+    assert errors(summary, truth).max() < 0.005
+
+
+def test_the_demo_inflation_is_recovered_within_one_percent_and_tracked(results):
+    """The demo (a minimum-jerk rise to 300 kPa, photos every 0.2 s until the body nearly rests): the dynamic
+    fit within 1 % of the peak at every photo (measured 0.29 %), the body driven by it within 0.3 % of L of
+    the photos at their times (measured 0.12 %) and within 1 % of L of the plan throughout."""
+    summary, truth = results("pneunet_ramp")
+    assert errors(summary, truth).max() < 0.01
+    assert summary["keyframe_error_m"] < 0.003 * 0.112
+    assert summary["pressure_tracking_error_m"] < 0.01 * 0.112
+
+
+@pytest.mark.parametrize("name, interior", [("pneunet_dynamic", 0.012), ("pneunet_two_groups", 0.015)])
+def test_fast_motions_one_and_two_groups(results, name, interior):
+    """A 70 ms rise (one line) and two lines driven apart, photographed every 25 ms while moving: the
+    schedule is within 1.1 / 1.2 % of the peak at the photos before the last (measured), the body it
+    drives within 0.3 % of L of every photo. The last photo is taken in motion at the end of the
+    schedule: it fixes the pressure history before it, not the pressure at that instant, and 0.1 % of L
+    of reconstruction error there becomes 4-9 % of the peak (exact shapes: 0.5-0.6 %); the reported
+    standard deviation grows there (largest of all keyframes) but not to the full error."""
+    summary, truth = results(name)
+    e = errors(summary, truth)
+    assert e[:-1].max() < interior and e[-1] < 0.10
+    assert summary["keyframe_error_m"] < 0.003 * 0.112
+    std = [max(f["pressure_std_pa"]) for f in summary["keyframe_fit"]]
+    assert int(np.argmax(std)) == len(std) - 1
