@@ -56,16 +56,19 @@ def test_forces_are_minus_the_energy_gradient_and_the_tangent_their_derivative(c
 
 @pytest.mark.parametrize("stretch", [1.3, 0.8, 2.0])
 @pytest.mark.parametrize("split", [True, False])
-def test_uniaxial_stretch_of_an_incompressible_strip_gives_the_analytic_force(stretch, split):
+@pytest.mark.parametrize("c01", [0.0, 0.3])
+def test_uniaxial_stretch_of_an_incompressible_strip_gives_the_analytic_force(stretch, split, c01):
     """F = diag(lambda, lambda^-1/2) (both lateral directions free): the nominal stress is
-    mu (lambda - lambda^-2), the interior nodes are in equilibrium, the ends carry -+P11 A."""
-    material = Material(law="neo_hookean", poisson_split=split)
+    2 (C10 + C01 / lambda) (lambda - lambda^-2) (Neo-Hookean: mu (lambda - lambda^-2)), the interior
+    nodes are in equilibrium, the ends carry -+P11 A."""
+    material = Material(law="mooney_rivlin" if c01 else "neo_hookean", poisson_split=split, mooney_c01_fraction=c01)
     model = build_model(MESH, material)
     q = MESH.reference.copy().reshape(-1, 6)
     q[:, 0] *= stretch
     q[:, 2], q[:, 5] = stretch, stretch ** -0.5
     Q = elastic_forces(model, q.ravel()).reshape(-1, 6)
-    P11_A = material.shear_modulus_pa * (stretch - stretch ** -2) * MESH.height_m * MESH.width_m
+    c10, c01_pa = material.mooney_constants()
+    P11_A = 2 * (c10 + c01_pa / stretch) * (stretch - stretch ** -2) * MESH.height_m * MESH.width_m
     assert Q[-1, 0] == pytest.approx(-P11_A, rel=1e-12) and Q[0, 0] == pytest.approx(P11_A, rel=1e-12)
     assert np.abs(Q[1:-1]).max() < 1e-10 * abs(P11_A)
 
