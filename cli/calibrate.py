@@ -44,7 +44,7 @@ def _say(quiet: bool):
     return (lambda message: None) if quiet else (lambda message: typer.echo(message, err=True))
 
 
-@app.command("calibrate", help=_HELP)
+@app.command("calibrate", help=_HELP, short_help="Fit the actuator's stiffness (and chamber response) to photos or a bend table at known pressures.")
 @pipe_safe
 def calibrate_command(
     photos: Annotated[Optional[Path], typer.Argument(metavar="[PHOTOS]", help="Folder of photos at known pressures, or their shapes.json.")] = None,

@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import sys
-import time
-from pathlib import Path
 from enum import Enum
+from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
+from .console import EXIT_INPUT, EXIT_NUMERICAL, Progress, Quiet, Verbose, check_quiet_verbose, fail, pipe_safe, warn
 from .main import app
-
-EXIT_OK, EXIT_INPUT, EXIT_USAGE, EXIT_NUMERICAL = 0, 1, 2, 3
 
 
 class FigureFormat(str, Enum):
@@ -22,40 +19,14 @@ class FigureFormat(str, Enum):
     none = "none"
 
 
-class _Progress:
-    """One stderr line per stage, plus a percentage on stages that take longer than a second."""
-
-    def __init__(self, quiet: bool):
-        self.quiet = quiet
-        self.start: dict[str, float] = {}
-        self.last = 0.0
-
-    def __call__(self, stage: str, fraction: float) -> None:
-        if self.quiet:
-            return
-        now = time.perf_counter()
-        if fraction <= 0.0 and stage not in self.start:
-            self.start[stage] = now
-            return
-        t0 = self.start.get(stage, now)
-        if fraction >= 1.0:
-            print(f"  {stage:<10} done in {now - t0:8.3f} s", file=sys.stderr, flush=True)
-        elif now - t0 > 1.0 and now - self.last > 0.5:
-            self.last = now
-            print(f"  {stage:<10} {100 * fraction:5.1f} %", file=sys.stderr, flush=True)
-
-
-def _open_recorder(no_log: bool, out_dir: Path, plan_path: Path, inputs: dict):
+def _open_recorder(no_log: bool, out_dir: Path, plan_path: Path, info: dict):
     from pipeline.record import NullRecorder
 
     if no_log:
         return NullRecorder()
-    try:
-        from pipeline.record_files import open_recorders
-    except ImportError:
-        return NullRecorder()
-    # a missing input is reported by the stage that reads it, with what to do; hash only what exists
-    return open_recorders(out_dir, plan_path, [Path(p) for p in inputs.values() if Path(p).is_file()])
+    from pipeline.record_files import open_recorders
+
+    return open_recorders(out_dir, plan_path, info=info)
 
 
 def _fmt(v) -> str:
@@ -69,6 +40,7 @@ def _fmt(v) -> str:
 
 
 @app.command("control")
+@pipe_safe
 def control(
     plan_path: Annotated[Path, typer.Argument(metavar="PLAN.yaml", help="The motion/shape plan (see docs/control.md).")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Run folder for summary.json, timeseries.npz, CSVs, plots.")],
@@ -77,61 +49,118 @@ def control(
                                              "default: the plan's output.plots / output.figures.", case_sensitive=False)
     ] = None,
     no_log: Annotated[bool, typer.Option("--no-log", help="Write no rerun/mcap logs.")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress and no summary table.")] = False,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
 ) -> None:
-    """Solve the inverse dynamics of a plan (actuation forces for a prescribed motion and shape),
-    check it by a forward simulation, and write the results into a run folder.
+    """Solve a plan's inverse dynamics and pressures, check them forward, write the run folder.
+
+    The actuation forces for the prescribed motion and shape, the chamber pressures that make them
+    (with a pressure section), and a forward simulation of the body driven by them.
 
     Example: msc control examples/paper/example2.yaml --out runs/example2
 
-    Exit codes: 0 ok, 1 invalid input (plan, shapes file), 2 usage, 3 numerical failure.
+    Exit codes: 0 ok, 1 invalid input (plan, shapes file; nothing is left in the run folder), 2 usage,
+    3 numerical failure (the logs stay, to see where).
     """
     from contextlib import nullcontext
 
     from pipeline.errors import ConvergenceError
     from pipeline.plan import PlanError, load_plan, plan_inputs
-    from pipeline.run import run_plan
 
+    check_quiet_verbose(quiet, verbose)
     try:
         plan = load_plan(plan_path)
     except PlanError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(EXIT_INPUT) from None
+        fail(str(exc))
     except UnicodeDecodeError as exc:
-        typer.echo(f"error: cannot read plan {plan_path}: not UTF-8 text (byte {exc.start}); save it as UTF-8 YAML",
-                   err=True)
-        raise typer.Exit(EXIT_INPUT) from None
-    progress = _Progress(quiet)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
+        fail(f"cannot read plan {plan_path}: not UTF-8 text (byte {exc.start}); save it as UTF-8 YAML")
+    if out.exists() and not out.is_dir():
+        fail(f"{out}: is a file; --out must name a run folder")
+    from numpy.linalg import LinAlgError
+
+    from pipeline.atomic import StagedRun
+    from pipeline.errors import Interrupted
+
+    from .console import CRASH, OUT_OF_MEMORY
+
+    try:  # the run writes into out/.staging-<id>/; out itself changes only when it succeeds
+        staged = StagedRun(out)
     except OSError as exc:
-        typer.echo(f"error: cannot create the run folder {out}: {exc.strerror or exc}", err=True)
-        raise typer.Exit(EXIT_INPUT) from None
+        fail(f"cannot create the run folder {out}: {exc.strerror or exc}")
+    code = None
     recorder = None
     try:
-        recorder = _open_recorder(no_log, out, plan_path, plan_inputs(plan))
-        context = recorder if hasattr(recorder, "__enter__") else nullcontext(recorder)
-        with context as rec:
-            result = run_plan(plan, out, rec if rec is not None else recorder, progress,
-                              figures=None if figures is None else figures.value)
+        from pipeline import run as run_module
+        from pipeline.record_files import new_run_id, provenance
+
+        # a missing input is reported by the stage that reads it, with what to do; hash only what exists
+        inputs = [Path(p) for p in plan_inputs(plan).values() if Path(p).is_file()]
+        info = provenance(plan_path, inputs, run_id=new_run_id(), relative_to=out)
+        with Progress(quiet) as progress:
+            recorder = _open_recorder(no_log, staged.path, plan_path, info)
+            context = recorder if hasattr(recorder, "__enter__") else nullcontext(recorder)
+            with context as rec:
+                result = run_module.run_plan(plan, staged.path, rec if rec is not None else recorder, progress,
+                                             figures=None if figures is None else figures.value, provenance=info)
+        recorder = None  # closed by its with block
+        staged.commit()
+    except Interrupted:
+        _close(recorder)
+        staged.abandon(keep=True)
+        raise
     except ConvergenceError as exc:
-        typer.echo(f"error: numerical failure: {exc}", err=True)
-        raise typer.Exit(EXIT_NUMERICAL) from None
+        code, message = EXIT_NUMERICAL, f"numerical failure: {exc}"
+    except MemoryError:
+        code, message = EXIT_INPUT, OUT_OF_MEMORY
+    except LinAlgError as exc:  # a dense solve that a stage did not guard: the numbers are out of scale
+        code, message = EXIT_NUMERICAL, (f"numerical failure: a linear solve failed ({exc}); check the plan's scales "
+                                         "(lengths, moduli, pressures, time steps) or reduce solver.time_step_s")
     except (ValueError, FileNotFoundError) as exc:
-        typer.echo(f"error: {plan_path}: {exc}", err=True)
-        raise typer.Exit(EXIT_INPUT) from None
+        code, message = EXIT_INPUT, f"{plan_path}: {exc}"
     except OSError as exc:  # a run folder that cannot be written (read-only, full disk)
-        typer.echo(f"error: {exc.filename or out}: {exc.strerror or exc}; give --out a writable folder", err=True)
-        raise typer.Exit(EXIT_INPUT) from None
-    except FloatingPointError as exc:
-        typer.echo(f"error: numerical failure: {exc}", err=True)
-        raise typer.Exit(EXIT_NUMERICAL) from None
-    finally:
-        if recorder is not None and hasattr(recorder, "close"):
+        code, message = EXIT_INPUT, f"{staged.final(exc.filename or out)}: {exc.strerror or exc}; give --out a writable folder"
+    except (FloatingPointError, OverflowError) as exc:
+        code, message = EXIT_NUMERICAL, f"numerical failure: {exc}; check the plan's scales or reduce solver.time_step_s"
+    except BaseException:  # a bug (exit 4): its logs, and the traceback, go to out/failed-<time>/
+        _close(recorder)
+        CRASH["folder"] = staged.abandon(keep=True)
+        raise
+    if code is not None:
+        _close(recorder)
+        # bad input: leave nothing behind; a numerical failure keeps its logs in out/failed-<time>/
+        kept = staged.abandon(keep=code != EXIT_INPUT)
+        fail(message + (f" (its logs: {kept})" if kept else ""), code)
+    _report(result, plan_path, out, quiet, verbose)
+
+
+def _close(recorder) -> None:
+    """Close the logs of a run that failed (their with block may not have been entered)."""
+    if recorder is not None and hasattr(recorder, "close"):
+        try:
             recorder.close()
-    if quiet:
-        return
+        except OSError:  # a full disk: the logs are lost with the run
+            pass
+
+
+def _report(result, plan_path: Path, out: Path, quiet: bool, verbose: bool) -> None:
     s = result.summary
+    if not quiet:
+        _table(s, plan_path, out)
+    if verbose:
+        typer.echo(f"  run id {s.get('run_id')}, plan sha256 {s.get('plan_sha256')}, {len(s.get('inputs') or {})} "
+                   "hashed input(s)")
+        logs = [name for name in ("run.rrd", "run.mcap") if (out / name).is_file()]
+        for name in list(result.files) + list(s.get("pressure_files") or []) + logs:
+            typer.echo(f"  wrote {out / name}")
+    if s.get("forward_message"):
+        warn(s["forward_message"])
+    for k in s.get("unreachable_keyframes") or []:
+        warn(f"keyframe {k} is not reachable by the chambers (see summary.json keyframe_fit)")
+    for message in s.get("pressure_warnings") or []:
+        warn(f"pressure schedule: {message}")
+
+
+def _table(s: dict, plan_path: Path, out: Path) -> None:
     rows = [
         ("degrees of freedom", s["n_dof"]),
         ("driving constraints", s["n_constraints"]),
@@ -170,7 +199,3 @@ def control(
             verdict = "" if f["reachable"] else f"  NOT REACHABLE: {f['note']}"
             typer.echo(f"    frame {f['frame']:>3}  t = {f['time_s']:.4g} s  p = [{pressures}]  "
                        f"misfit {f['rms_mm']:.3g} mm RMS, {f['max_mm']:.3g} mm max{verdict}")
-    if s.get("forward_message"):
-        typer.echo(f"warning: {s['forward_message']}", err=True)
-    for k in s.get("unreachable_keyframes") or []:
-        typer.echo(f"warning: keyframe {k} is not reachable by the chambers (see summary.json keyframe_fit)", err=True)

@@ -106,7 +106,8 @@ def draft(
     """
     from pipeline import atomic
     from pipeline.plan import PlanError, parse_plan
-    from pipeline.shapes_io import InputFileError, read_shapes
+    from pipeline.errors import InputError
+    from pipeline.shapes_io import check_nodal_frames, read_shapes
 
     check_quiet_verbose(quiet, verbose)
     if out.is_dir():
@@ -114,15 +115,16 @@ def draft(
     if out.exists() and not force:
         fail(f"--out {out}: exists (an edited plan?); give --force to overwrite it, or another --out", EXIT_USAGE)
     try:
-        frames = read_shapes(shapes)
-    except InputFileError as exc:
+        frames = check_nodal_frames(read_shapes(shapes), shapes)
+    except InputError as exc:
         fail(str(exc), EXIT_INPUT)
     shapes_ref = Path(os.path.relpath(shapes.absolute(), out.absolute().parent)).as_posix()
     text = draft_plan_text(frames, shapes_ref, str(shapes))
     try:
-        parse_plan(text, out)  # the draft always loads (a failure here is a bug in the template)
+        parse_plan(text, out)  # the draft loads whenever the shapes' numbers are in a plan's ranges
     except PlanError as exc:
-        raise RuntimeError(f"the drafted plan does not validate: {exc}") from None
+        fail(f"{shapes}: the plan drafted from it would be invalid (the shapes' numbers are outside a plan's "
+             f"ranges; see docs/reliability.md): {exc}", EXIT_INPUT)
     if not out.parent.is_dir():
         fail(f"{out}: the folder {out.parent} does not exist; create it or give another --out", EXIT_INPUT)
     try:

@@ -220,9 +220,10 @@ def _run(input_path, out, elements, length, height, width, method, scale, marker
          markers, photo, is_video, recorder, display, shown: Path | None = None) -> None:
     """Extract (photos, video) or read (point file) and reconstruct into ``out`` (and its overlays
     beside it); ``shown`` is the path the messages name (the final one, when ``out`` is staged)."""
+    from pipeline.errors import InputError
     from pipeline.reconstruct import ReconstructionError, check_shapes, reconstruct
     from pipeline.record import NULL_RECORDER
-    from pipeline.shapes_io import InputFileError, read_points, write_shapes
+    from pipeline.shapes_io import InputFileError, check_nodal_frames, read_points, write_shapes
 
     method_key = method.strip().lower().replace("-", "_")
     recorder = NULL_RECORDER if recorder is None else recorder
@@ -264,7 +265,10 @@ def _run(input_path, out, elements, length, height, width, method, scale, marker
 
     try:
         frames = reconstruct(cloud, (elements, length_m, height_m, width), method_key, recorder)
-    except ReconstructionError as exc:
+        # the same test msc control applies to shapes.json: a fit no body takes is refused here, not there
+        check_nodal_frames(frames, input_path, advice="the points do not describe a body of this length and "
+                           "height: check --length, --height and the units of the file")
+    except (ReconstructionError, InputError) as exc:
         fail(str(exc))
     if extraction is not None:  # where "down" is in the shapes' frame (x along the rest body at the clamp)
         from dataclasses import replace

@@ -15,6 +15,7 @@ mkdir -p "$run"
 "$msc" reconstruct "$photos" --length 0.112 --elements 16 --out "$run/shapes.json"
 cp "$photos/plan.yaml" "$run/plan.yaml"
 "$msc" control "$run/plan.yaml" --out "$run" --figures png
+"$msc" export "$run" --rate 500 --units kPa          # what the rig plays: 500 Hz, kPa gauge
 python="$(dirname "$msc")/python"; [ -x "$python" ] || python=python3
 "$python" "$here/examples/check_truth.py" "$run" "$photos/pressure_truth.json"
-echo "pressure schedule: $run/pressure.csv (time_s, pressure in Pa); logs: $run/run.rrd, $run/run.mcap"
+echo "pressure schedule: $run/pressure.csv (SI); for the rig: $run/pressure_500hz_kpa.csv (kPa gauge, 500 Hz); logs: $run/run.rrd, $run/run.mcap"

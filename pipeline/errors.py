@@ -21,3 +21,21 @@ class InputError(MscError, ValueError):
 
 class ConvergenceError(MscError, RuntimeError):
     """A Newton solve did not converge; the message says where and what to try."""
+
+
+class Interrupted(BaseException):
+    """The run was stopped by a signal (SIGINT: Ctrl-C, SIGTERM, SIGHUP); exit code 128 + the signal number.
+
+    A BaseException, like KeyboardInterrupt, so that no ``except Exception`` of a stage swallows it, but
+    not a KeyboardInterrupt, which the command-line framework would turn into exit 1. Raised by the
+    handlers that ``cli.main.run`` installs; every ``with`` block closes its logs on the way out.
+    """
+
+    def __init__(self, signum: int, name: str) -> None:
+        super().__init__(f"interrupted by {name}")
+        self.signum = signum
+        self.name = name
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum

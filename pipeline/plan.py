@@ -9,44 +9,65 @@ Sections (one per stage, SI units in the field names): ``body``, ``reference``, 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PositiveInt, ValidationError, model_validator
+
+from .errors import InputError
 
 
-class PlanError(ValueError):
+class PlanError(InputError):
     """An invalid plan: the message names the file, the field and the line, and says what to do."""
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    # allow_inf_nan=False: .inf and .nan are refused in every number field, with the field's line
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+# Physical ranges of the plan's numbers: wide enough for any soft body a camera can see, narrow enough
+# that a unit slip (mm written as m, kPa as Pa) or a typo (1e300) is refused at the boundary.
+Length = Annotated[float, Field(ge=1e-6, le=100.0, description="m")]
+Duration = Annotated[float, Field(gt=0.0, le=1e5, description="s")]
+TimeStep = Annotated[float, Field(ge=1e-9, le=1e5, description="s")]
+Pressure = Annotated[float, Field(ge=-1e9, le=1e9, description="Pa")]
+#: A material coordinate (x1, x2) of a chamber or pressure point, m.
+Coordinate = Annotated[float, Field(ge=-100.0, le=100.0, description="m")]
+#: More elements than this are refused (a planar beam converges long before; 1000 elements already
+#: need ~0.3 GB per dense inverse-dynamics matrix).
+MAX_ELEMENTS = 1000
+#: A run whose arrays would take more than this is refused before anything is allocated.
+MEMORY_LIMIT_BYTES = 4 * 2**30
 
 
 # --- body -----------------------------------------------------------------------------------------
 class MaterialSpec(_Section):
     """Defaults: the paper's silicone rubber (Sect. 9)."""
 
-    youngs_modulus_pa: PositiveFloat = 1.2e6
-    poissons_ratio: float = Field(0.495, gt=-1.0, lt=0.5)
-    density_kg_m3: PositiveFloat = 1130.0
-    viscosity_pa_s: float = Field(3.0e4, ge=0.0)
-    bulk_viscosity_pa_s: float = Field(0.0, ge=0.0)
-    law: Literal["plane_stress", "plane_strain"] = "plane_stress"
+    youngs_modulus_pa: float = Field(1.2e6, ge=1.0, le=1e12)
+    poissons_ratio: float = Field(0.495, ge=0.0, lt=0.5)
+    density_kg_m3: float = Field(1130.0, ge=1e-3, le=1e5)
+    viscosity_pa_s: float = Field(3.0e4, ge=0.0, le=1e10)
+    bulk_viscosity_pa_s: float = Field(0.0, ge=0.0, le=1e10)
+    # plane_stress / plane_strain: St. Venant-Kirchhoff; neo_hookean / mooney_rivlin: incompressible
+    # hyperelastic in plane stress for large strains (youngs_modulus_pa is their small-strain E = 3 mu)
+    law: Literal["plane_stress", "plane_strain", "neo_hookean", "mooney_rivlin"] = "plane_stress"
     poisson_split: bool = True
+    mooney_c01_fraction: float = Field(0.0, ge=0.0, lt=1.0)  # mooney_rivlin: C01 / (C10 + C01)
 
 
 class TaperSpec(_Section):
-    root_height_m: PositiveFloat
-    tip_height_m: PositiveFloat
+    root_height_m: Length
+    tip_height_m: Length
 
 
 class BodySpec(_Section):
-    length_m: PositiveFloat
-    height_m: PositiveFloat | None = None
+    length_m: Length
+    height_m: Length | None = None
     taper: TaperSpec | None = None
-    width_m: PositiveFloat
-    elements: PositiveInt = 8
+    width_m: Length
+    elements: int = Field(8, ge=1, le=MAX_ELEMENTS)
     material: MaterialSpec = MaterialSpec()
     gravity: bool = True
 
@@ -64,7 +85,7 @@ class BodySpec(_Section):
 # --- reference, supports --------------------------------------------------------------------------
 class ShapesReference(_Section):
     shapes: str  # a shapes.json, relative to the plan file
-    frame: int = Field(0, ge=0)
+    frame: int = Field(0, ge=0, le=1_000_000)
     # the rest photo shows the body sagging under its own weight (a clamped body photographed with
     # gravity in the photo plane): msc computes the stress-free geometry that sags into the photo.
     # Default: true when body.gravity is on; set false if the photo shows the unloaded body (e.g. it
@@ -87,7 +108,7 @@ class QuarterCircleSpec(_Section):
     gradients: none (positions only), follow (Eq. 33), keep_taper (Eq. 34), straighten (Eq. 35).
     """
 
-    radius_m: PositiveFloat = 0.25
+    radius_m: Length = 0.25
     gradients: Literal["none", "follow", "keep_taper", "straighten"] = "follow"
 
 
@@ -96,14 +117,14 @@ class KeyframesSpec(_Section):
     frames: list[int] | Literal["all"] = "all"
     # default: the photos' own times (shapes.json, from frames.csv), shifted to start at 0 and scaled
     # to motion.duration_s when that is given; photos without times are spread evenly over duration_s
-    times_s: list[float] | None = None
+    times_s: list[Annotated[float, Field(ge=0.0, le=1e5)]] | None = None
     # polar: spline lengths and angles of chords and gradients (no spurious shortening of a rotating
     # body between keyframes); cartesian: spline the nodal coordinates component-wise
     interpolation: Literal["polar", "cartesian"] = "polar"
 
 
 class MotionSpec(_Section):
-    duration_s: PositiveFloat | None = None  # required for quarter_circle; keyframes: see KeyframesSpec.times_s
+    duration_s: Duration | None = None  # required for quarter_circle; keyframes: see KeyframesSpec.times_s
     quarter_circle: QuarterCircleSpec | None = None
     keyframes: KeyframesSpec | None = None
     profile: Literal["paper_quadratic", "minimum_jerk", "cubic"] = "paper_quadratic"
@@ -136,7 +157,7 @@ class ConstraintSet(_Section):
 
 # --- output, solver -------------------------------------------------------------------------------
 class OutputSpec(_Section):
-    sample_interval_s: PositiveFloat = 1e-5
+    sample_interval_s: TimeStep = 1e-5
     # figures of the run (the paper's Figs. 7-12, 15-23 analogues): off unless asked, they cost ~0.1 s
     # each plus matplotlib's import (0.45 s); `msc control --figures png|svg|pdf|none` overrides both
     plots: bool = False
@@ -145,27 +166,30 @@ class OutputSpec(_Section):
 
 
 class SolverSpec(_Section):
-    time_step_s: PositiveFloat = 1e-4  # partially constrained integration (and the forward check by default)
-    forward_time_step_s: PositiveFloat | None = None  # forward check step; default time_step_s
+    time_step_s: TimeStep = 1e-4  # partially constrained integration (and the forward check by default)
+    forward_time_step_s: TimeStep | None = None  # forward check step; default time_step_s
     rho_inf: float = Field(0.5, ge=0.0, le=1.0)
     forward_check: bool = True
-    newton_tolerance: PositiveFloat = 1e-10
+    newton_tolerance: float = Field(1e-10, ge=1e-15, le=1e-2)
 
 
 # --- pressure (declared here; the stage lives in pipeline/pressure.py) ---------------------------
 class ChamberSpec(_Section):
-    x1_start_m: float
-    x1_end_m: float
-    offset_m: float  # cavity centre from the centreline, + towards +x2
-    height_m: float
+    x1_start_m: Annotated[float, Field(ge=-100.0, le=100.0)]
+    x1_end_m: Annotated[float, Field(ge=-100.0, le=100.0)]
+    offset_m: Annotated[float, Field(ge=-100.0, le=100.0)]  # cavity centre from the centreline, + towards +x2
+    height_m: Annotated[float, Field(ge=0.0, le=100.0)]
     line: str = "main"
-    polygon_m: list[tuple[float, float]] | None = None  # alternative to the rectangle, reference coords
+    polygon_m: list[tuple[Coordinate, Coordinate]] | None = None  # alternative to the rectangle, reference coords
+    # the fraction of the cavity pressure's generalized force the chamber delivers (`msc calibrate
+    # --fit effectiveness`): 1 for the ideal cavity; below 1 when walls bulge or the drawn cavity is larger
+    effectiveness: float = Field(1.0, gt=0.0, le=100.0)
 
 
 class PressurePointSpec(_Section):
-    x1_m: float
+    x1_m: Annotated[float, Field(ge=-100.0, le=100.0)]
     face: Literal["top", "bottom"]
-    patch_length_m: float | None = None
+    patch_length_m: Length | None = None
 
 
 class FitSpec(_Section):
@@ -175,15 +199,15 @@ class FitSpec(_Section):
     # cloud itself (its least-squares metric, stored per frame in shapes.json)
     fit_to: Literal["positions", "points"] = "positions"
     # weight of the gradient residuals (r_x, r_y times the element length, m) against the positions
-    gradient_weight: float = Field(0.0, ge=0.0)
+    gradient_weight: float = Field(0.0, ge=0.0, le=1e6)
     # the dynamic fit: a schedule p(t) whose pressure-only simulation passes through the keyframes at
     # their times (false: the quasi-static fit alone, for photos taken at rest)
     dynamic: bool = True
-    knots_per_interval: PositiveInt = 3  # cubic B-spline pieces of p(t) between two keyframes
-    smoothness: float = Field(1e-3, ge=0.0)  # weight of the curvature penalty of p(t)
-    max_iterations: PositiveInt = 40
+    knots_per_interval: int = Field(3, ge=1, le=100)  # cubic B-spline pieces of p(t) between two keyframes
+    smoothness: float = Field(1e-3, ge=0.0, le=1e6)  # weight of the curvature penalty of p(t)
+    max_iterations: int = Field(40, ge=1, le=10_000)
     # a keyframe whose best residual RMS is above this (default 1 % of L) is reported unreachable
-    reachable_tolerance_m: PositiveFloat | None = None
+    reachable_tolerance_m: Length | None = None
 
 
 class PressureSection(_Section):
@@ -194,9 +218,9 @@ class PressureSection(_Section):
     mode: Literal["shared", "per_line", "space_dependent"] = "shared"
     chambers: list[ChamberSpec] = []
     points: list[PressurePointSpec] = []
-    min_pa: float | None = None
-    max_pa: float | None = None
-    max_rate_pa_s: float | None = None
+    min_pa: Pressure | None = None
+    max_pa: Pressure | None = None
+    max_rate_pa_s: Annotated[float, Field(gt=0.0, le=1e12)] | None = None
     # euclidean: the paper's least squares |Q_sd - beta p| (Eq. 29); compliance: minimize the node
     # displacement the unexplained force would cause, |S K^-1 (Q_sd - beta p)| (see docs/pressure.md)
     weighting: Literal["euclidean", "compliance"] = "euclidean"
@@ -295,9 +319,23 @@ def _field_path(loc: tuple) -> str:
     return out or "(top level)"
 
 
+#: Units of the fields by the suffix of their names, added to pydantic's range messages.
+UNIT_SUFFIXES = (("_pa_s", "Pa s"), ("_kg_m3", "kg/m^3"), ("_pa", "Pa"), ("_m", "m"), ("_s", "s"))
+
+
+def _with_unit(loc: tuple, msg: str) -> str:
+    name = next((part for part in reversed(loc) if isinstance(part, str)), "")
+    if msg.startswith("Input should be") and any(c.isdigit() for c in msg):
+        for suffix, unit in UNIT_SUFFIXES:
+            if name.endswith(suffix):
+                return f"{msg} ({unit})"
+    return msg
+
+
 def _message(path: Path, root, problems: list[tuple[tuple, str]]) -> str:
     lines = []
     for loc, msg in problems:
+        msg = _with_unit(loc, msg)
         line = _line_of(root, loc)
         where = f"{path}:{line}" if line is not None else str(path)
         lines.append(f"{where}: {_field_path(loc)}: {msg}")
@@ -349,7 +387,14 @@ def _semantic_problems(plan: Plan) -> list[tuple[tuple, str]]:
             problems.append((("output", "sample_interval_s"), "the sample interval is longer than the motion"))
         if plan.solver.time_step_s > duration:
             problems.append((("solver", "time_step_s"), "the time step is longer than the motion"))
+    if duration is not None:
+        message = memory_problem(plan, float(duration))
+        if message:
+            problems.append((("output", "sample_interval_s"), message))
+    problems += _held_problems(plan, n_nodes)
     pr = plan.pressure
+    if pr is not None and pr.min_pa is not None and pr.max_pa is not None and pr.min_pa > pr.max_pa:
+        problems.append((("pressure", "min_pa"), f"min_pa ({pr.min_pa:g}) is above max_pa ({pr.max_pa:g})"))
     if pr is not None and pr.method == "fit" and pr.mode == "space_dependent":
         problems.append((("pressure", "method"), "method fit solves for chamber pressures: use mode shared or "
                          "per_line, or method project for space-dependent face pressures"))
@@ -359,12 +404,91 @@ def _semantic_problems(plan: Plan) -> list[tuple[tuple, str]]:
     return problems
 
 
+#: Limits on a plan file: characters, YAML nodes after expanding aliases, nesting depth.
+MAX_PLAN_CHARACTERS = 1_000_000
+MAX_YAML_NODES = 200_000
+MAX_YAML_DEPTH = 40
+
+
+def _check_yaml_size(root, path: Path) -> None:
+    """Refuse YAML that expands to too many nodes (anchors and aliases: a 'billion laughs'), nests too deep
+    or gives a key twice in one mapping (YAML forbids it; PyYAML would keep the last silently), before it
+    is built into Python objects."""
+    stack, count = [(root, 1)], 0
+    while stack:
+        node, depth = stack.pop()
+        count += 1
+        if count > MAX_YAML_NODES:
+            raise PlanError(f"invalid plan\n{path}: the YAML expands to more than {MAX_YAML_NODES} values "
+                            "(anchors and aliases?); write the plan out plainly")
+        if depth > MAX_YAML_DEPTH:
+            line = node.start_mark.line + 1 if node is not None else "?"
+            raise PlanError(f"invalid plan\n{path}:{line}: the YAML is nested more than {MAX_YAML_DEPTH} levels deep; "
+                            "a plan has a few levels of sections")
+        if isinstance(node, yaml.MappingNode):
+            seen: dict = {}
+            for key, _ in node.value:
+                if isinstance(key, yaml.ScalarNode) and key.tag != "tag:yaml.org,2002:merge":
+                    if key.value in seen:
+                        raise PlanError(f"invalid plan\n{path}:{key.start_mark.line + 1}: {key.value}: given twice "
+                                        f"(first on line {seen[key.value]}); keep one")
+                    seen[key.value] = key.start_mark.line + 1
+            stack.extend((v, depth + 1) for kv in node.value for v in kv)
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend((v, depth + 1) for v in node.value)
+
+
+def _held_problems(plan: Plan, n_nodes: int) -> list[tuple[tuple, str]]:
+    """A body that cannot move, or constraints that prescribe only what the supports already hold."""
+    clamped, pinned = set(plan.supports.clamped), set(plan.supports.pinned)
+    if clamped >= set(range(1, n_nodes + 1)):
+        return [(("supports", "clamped"), f"every node (1..{n_nodes}) is clamped, so nothing can move; clamp the "
+                 "root only (clamped: [1])")]
+    prescribed = 0
+    for s in plan.constraint_sets():
+        nodes = [n for n in range(1, n_nodes + 1) if n not in clamped] if s.nodes == "all" else list(s.nodes)
+        for n in nodes:
+            if n in clamped:
+                continue
+            prescribed += sum(q != "position" or n not in pinned for q in s.quantity_list())
+    if prescribed == 0:
+        return [(("constraints",), "the constraints prescribe nothing: every node they name is held by a support; "
+                 "name free nodes (constraints: positions_and_gradients prescribes every free node)")]
+    return []
+
+
+def estimated_run_bytes(plan: Plan, duration_s: float) -> int:
+    """Memory of a run's arrays (bytes): the inverse dynamics keeps ~8 vectors of n_dof per output sample,
+    the forward check and the pressure-only simulation ~6 per time step."""
+    n_dof = 6 * (plan.body.elements + 1)
+    samples = duration_s / plan.output.sample_interval_s + 1
+    step = plan.solver.forward_time_step_s or plan.solver.time_step_s
+    steps = duration_s / step + 1 if plan.solver.forward_check else 0
+    return int(8 * n_dof * (8 * samples + 6 * steps))
+
+
+def memory_problem(plan: Plan, duration_s: float) -> str | None:
+    """A message when the run would not fit in MEMORY_LIMIT_BYTES, else None."""
+    need = estimated_run_bytes(plan, duration_s)
+    if need <= MEMORY_LIMIT_BYTES:
+        return None
+    return (f"a {duration_s:g} s motion sampled every {plan.output.sample_interval_s:g} s on {plan.body.elements} "
+            f"elements needs about {need / 2**30:.3g} GiB (limit {MEMORY_LIMIT_BYTES / 2**30:g} GiB); use a longer "
+            "output.sample_interval_s or solver.forward_time_step_s, fewer elements, or a shorter motion")
+
+
 def parse_plan(text: str, path: str | Path = "<plan>") -> Plan:
     """Validate YAML text as a plan; relative paths resolve against the folder of ``path``."""
     path = Path(path)
+    if len(text) > MAX_PLAN_CHARACTERS:
+        raise PlanError(f"invalid plan\n{path}: {len(text)} characters; a plan is a short YAML file (at most "
+                        f"{MAX_PLAN_CHARACTERS}); put photos and shapes in their own files")
     try:
         root = yaml.compose(text)
+        _check_yaml_size(root, path)
         data = yaml.safe_load(text)
+    except RecursionError:
+        raise PlanError(f"invalid plan\n{path}: the YAML is nested too deeply; a plan has a few levels of sections") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f":{mark.line + 1}" if mark is not None else ""
@@ -403,3 +527,58 @@ def plan_inputs(plan: Plan) -> dict[str, Any]:
     if plan.motion.keyframes is not None:
         out["keyframes_shapes"] = str(plan.resolve(plan.motion.keyframes.shapes))
     return out
+
+
+def rewritten_plan_text(plan_path: str | Path, out_path: str | Path, header: str, material: dict | None = None,
+                        chamber_offset_shift_m: float = 0.0, effectiveness: dict[str, float] | None = None) -> str:
+    """The plan at plan_path with new values, as the text of a plan to be written at out_path.
+
+    material: body.material fields to set; chamber_offset_shift_m: added to every chamber's offset_m
+    (and the x2 of its polygon_m); effectiveness: channel name -> factor multiplying the effectiveness
+    of that channel's chambers (channel "shared" in mode shared, the line name in per_line).
+    Relative shapes paths are rewritten so they name the same files from out_path's folder. header: comment
+    lines put first. The plan is validated again (PlanError on failure); YAML comments are not kept.
+    """
+    import os
+
+    plan_path, out_path = Path(plan_path), Path(out_path)
+    data = yaml.safe_load(plan_path.read_text(encoding="utf-8"))
+    if material:
+        body = data.setdefault("body", {})
+        body["material"] = dict(body.get("material") or {}, **material)
+    pressure = data.get("pressure") or {}
+    mode = pressure.get("mode", "shared")
+    for chamber in pressure.get("chambers") or []:
+        if chamber_offset_shift_m:
+            chamber["offset_m"] = _round(float(chamber["offset_m"]) + chamber_offset_shift_m)
+            if chamber.get("polygon_m"):
+                chamber["polygon_m"] = [[x1, _round(x2 + chamber_offset_shift_m)] for x1, x2 in chamber["polygon_m"]]
+        if effectiveness:
+            channel = "shared" if mode == "shared" else str(chamber.get("line", "main"))
+            if channel in effectiveness:
+                chamber["effectiveness"] = _round(float(chamber.get("effectiveness", 1.0)) * effectiveness[channel])
+
+    def moved(relative: str) -> str:
+        p = Path(relative)
+        if p.is_absolute():
+            return relative
+        target = (plan_path.parent / p).resolve()
+        try:
+            return os.path.relpath(target, out_path.parent.resolve())
+        except ValueError:  # another drive (Windows): keep it absolute
+            return str(target)
+
+    if isinstance(data.get("reference"), dict) and "shapes" in data["reference"]:
+        data["reference"]["shapes"] = moved(data["reference"]["shapes"])
+    keyframes = (data.get("motion") or {}).get("keyframes")
+    if isinstance(keyframes, dict) and "shapes" in keyframes:
+        keyframes["shapes"] = moved(keyframes["shapes"])
+    comment = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
+    text = comment + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=110)
+    parse_plan(text, out_path)
+    return text
+
+
+def _round(value: float) -> float:
+    """Fitted numbers to 7 significant digits (far below their uncertainty, and readable)."""
+    return float(f"{value:.7g}")

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from .ancf.mesh import Mesh
 from .ancf.shapes import gauss_legendre, shape_functions, shape_gradients
 from .artifacts import NodalFrames, PointCloud
+from .errors import InputError
 from .record import NULL_RECORDER, Recorder
 
 METHODS = ("auto", "least_squares", "mass_matrix")
@@ -59,7 +60,7 @@ _RULE_W = np.array([0.2492772402781677, 0.06770823041623233, 0.18301452930559997
 _RULE_SIGN = np.array([1.0, 1.0, -1.0])
 
 
-class ReconstructionError(ValueError):
+class ReconstructionError(InputError):
     """Ill-posed reconstruction input; the message names the source, the frame and what to do."""
 
 

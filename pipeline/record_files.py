@@ -78,7 +78,8 @@ def open_recorders(
     caller (so that summary.json names the same run id), else it is made here with paths relative to
     ``out_dir``. ``layout`` picks the rerun blueprint (``run`` or ``reconstruct``). The recorder's
     ``provenance`` attribute holds the records. Both files are flushed and closed on every way out,
-    including exceptions and KeyboardInterrupt; with both off, yields ``NULL_RECORDER``.
+    including exceptions and KeyboardInterrupt (then an error closing them, e.g. a full disk, gives way
+    to the exception that ended the run); with both off, yields ``NULL_RECORDER``.
     """
     out_dir = Path(out_dir)
     if not (rrd or mcap):
@@ -105,5 +106,10 @@ def open_recorders(
         for record, data in info.items():
             fan.metadata(record, data)
         yield fan
-    finally:
-        fan.close()
+    except BaseException:
+        try:
+            fan.close()
+        except OSError:  # a full disk: the failed run's logs are lost with it, and its own error is the one to report
+            pass
+        raise
+    fan.close()

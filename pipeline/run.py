@@ -19,11 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from . import atomic
+from . import __version__, atomic
 from .ancf import Material, body_outline, build_model
-from .errors import ConvergenceError
+from .errors import ConvergenceError, InputError
 from .integrate.static import stress_free_reference
 from .artifacts import ActuationForces
+from .export import clean_numbers
 from .dynamics import (
     InverseOptions,
     TrackingReport,
@@ -32,9 +33,10 @@ from .dynamics import (
     free_equation_residual,
     inverse_dynamics,
 )
-from .plan import Plan
+from .plan import Plan, memory_problem
 from .record import NULL_RECORDER
-from .trajectory import COMPONENT_NAMES, build_constraints, build_mesh, support_dofs_of
+from .trajectory import (COMPONENT_NAMES, build_constraints, build_mesh, check_supports_allow, plan_gravity,
+                         support_dofs_of)
 
 Progress = Callable[[str, float], None]
 
@@ -71,11 +73,13 @@ def sample_times(duration_s: float, interval_s: float) -> np.ndarray:
 
 
 def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | None = None,
-             figures: str | None = None) -> RunResult:
+             figures: str | None = None, provenance: dict | None = None) -> RunResult:
     """Build the body, the constraints, solve the inverse dynamics, check forward, write the outputs.
 
     figures: "png", "svg", "pdf" or "none" (default: plan.output.figures, or none when plan.output.plots
-    is false).
+    is false). provenance: ``pipeline.record_files.provenance(...)`` records of this run (run id, plan
+    and input hashes; the logs' own when the recorder came from ``open_recorders``), for summary.json
+    and pressure.json; made here from the plan's inputs when neither gives them.
     """
     out_dir = Path(out_dir)
     if figures is None:
@@ -109,12 +113,19 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
     with stage("model"):
         mesh = build_mesh(plan)
         material = Material(**plan.body.material.model_dump())
-        gravity = (0.0, -9.81) if plan.body.gravity else (0.0, 0.0)
+        gravity, gravity_note = plan_gravity(plan)
         supports = support_dofs_of(plan)
         reference_note = "the rest geometry as given"
         if plan.sagged_reference:  # the rest photo sags under gravity: solve for the stress-free shape
             photo = mesh.reference
-            mesh, iterations, misfit = stress_free_reference(mesh, material, gravity, supports, photo)
+            try:
+                mesh, iterations, misfit = stress_free_reference(mesh, material, gravity, supports, photo)
+            except ConvergenceError as exc:
+                raise ConvergenceError(
+                    f"the stress-free shape of the rest photo (reference.sagged_by_gravity) could not be computed: "
+                    f"{exc}. The body as described cannot hold the photographed shape under its own weight: check "
+                    "body.height_m, body.width_m and material.youngs_modulus_pa, or set reference.sagged_by_gravity: "
+                    "false if the photo shows the unloaded body") from None
             sag = float(np.abs((photo - mesh.reference).reshape(-1, 6)[:, :2]).max())
             reference_note = (f"stress-free shape computed from the rest photo taken under gravity: it sags "
                               f"{1e3 * sag:.3g} mm into the photo ({iterations} iterations, misfit {misfit:.2g} m)")
@@ -123,6 +134,7 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
             "n_elements": mesh.n_elements, "n_dof": mesh.n_dof, "length_m": mesh.length_m,
             "height_m": mesh.height_m, "width_m": mesh.width_m, "law": material.law,
             "poisson_split": material.poisson_split, "gravity": plan.body.gravity, "reference": reference_note,
+            "gravity_m_s2": list(gravity), "gravity_direction_from": gravity_note,
         })
         recorder.lines("model/reference_outline", [body_outline(mesh, mesh.reference)], time_s=0.0)
     options = InverseOptions(time_step_s=plan.solver.time_step_s, rho_inf=plan.solver.rho_inf,
@@ -133,8 +145,12 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
         constraints = build_constraints(plan, mesh)
         T = float(constraints.duration_s)
         if plan.output.sample_interval_s > T or plan.solver.time_step_s > T:
-            raise ValueError(f"the motion lasts {T:g} s ({constraints.description}), shorter than "
+            raise InputError(f"the motion lasts {T:g} s ({constraints.description}), shorter than "
                              "output.sample_interval_s or solver.time_step_s; shorten them")
+        check_supports_allow(plan, mesh, constraints)
+        too_big = memory_problem(plan, T)  # the plan alone may not know T (keyframe times from the photos)
+        if too_big:
+            raise InputError(f"output.sample_interval_s: {too_big}")
         times = sample_times(T, plan.output.sample_interval_s)
         f = constraints.evaluate(times)[0]
         recorder.series("trajectory/constraints", times, f, list(constraints.labels))
@@ -178,7 +194,9 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
                 recorder.series("forward/gradient_error", tracking.times_s, tracking.gradient_error,
                                 [f"node{n + 1}" for n in range(mesh.n_nodes)])
 
+    run_info = _run_info(plan, out_dir, recorder, provenance)
     summary: dict[str, Any] = {
+        **run_info,
         "plan": plan.motion.model_dump(mode="json"),
         "n_elements": mesh.n_elements,
         "n_dof": mesh.n_dof,
@@ -193,6 +211,8 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
         "constitutive_law": material.law,
         "poisson_split": material.poisson_split,
         "gravity": plan.body.gravity,
+        "gravity_m_s2": list(gravity),
+        "gravity_direction_from": gravity_note,
         "constraint_residual": float(actuation.constraint_residual),
         "constraint_violations": violations,
         "free_equation_residual": free_res,
@@ -216,16 +236,38 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
                 forward_dt_s=plan.solver.forward_time_step_s or plan.solver.time_step_s, rho_inf=plan.solver.rho_inf,
                 method=plan.pressure_method, keyframes=constraints.keyframes,
             )
-            summary.update(write_pressure_outputs(pressure, out_dir, figures=figures))
+            summary.update(write_pressure_outputs(pressure, out_dir, figures=figures, provenance=run_info))
             extras["pressure"] = pressure
 
     # --- outputs ---------------------------------------------------------------------------------
     with stage("outputs"):
         files = _write_outputs(plan, out_dir, mesh, actuation, tracking, figures)
     summary["stage_seconds"] = {k: round(v, 6) for k, v in seconds.items()}
+    summary = clean_numbers(summary)
     atomic.write_text(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
     recorder.values("run/summary", {k: v for k, v in summary.items() if not isinstance(v, dict)})
     return RunResult(out_dir, summary, actuation, tracking, ("summary.json",) + files, extras)
+
+
+SUMMARY_SCHEMA = "msc.summary/1"
+
+
+def _run_info(plan: Plan, out_dir: Path, recorder, provenance: dict | None) -> dict:
+    """summary.json's provenance keys: schema, msc version, run id, plan path and sha256, inputs."""
+    from .plan import plan_inputs
+    from .record_files import provenance as make_provenance
+
+    info = provenance or getattr(recorder, "provenance", None)
+    if info is None:
+        info = make_provenance(None, [Path(p) for p in plan_inputs(plan).values() if Path(p).is_file()],
+                               relative_to=out_dir)
+    run = info.get("msc.run", {})
+    out = {"schema": SUMMARY_SCHEMA, "msc_version": run.get("msc_version", __version__), "run_id": run.get("run_id"),
+           "created_utc": run.get("created_utc")}
+    out["plan_path"] = run.get("plan_path")
+    out["plan_sha256"] = run.get("plan_sha256")
+    out["inputs"] = dict(info.get("msc.inputs", {}))
+    return out
 
 
 def _log_inverse(recorder, mesh, actuation: ActuationForces, violations) -> None:

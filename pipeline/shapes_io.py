@@ -96,13 +96,92 @@ def read_points(path: Path | str) -> PointsFile:
     if not path.is_file():
         raise InputFileError(f"{path}: no such file; give a .csv, .npz or .json point file or a folder of photos")
     suffix = path.suffix.lower()
-    if suffix == ".csv":
-        return _read_csv(path)
-    if suffix == ".npz":
-        return _read_npz(path)
-    if suffix == ".json":
-        return _read_json(path)
-    raise InputFileError(f"{path}: unknown point-file type {path.suffix!r}; use .csv, .npz or .json")
+    readers = {".csv": _read_csv, ".npz": _read_npz, ".json": _read_json}
+    if suffix not in readers:
+        raise InputFileError(f"{path}: unknown point-file type {path.suffix!r}; use .csv, .npz or .json")
+    return _plausible(path, readers[suffix](path))
+
+
+#: Ranges of a point file's numbers: coordinates (m), times (s) and the body's stated dimensions (m, the
+#: plan's range). Beyond them a file was written in another unit, or is not a measurement of a body.
+MAX_COORDINATE_M = 1e3
+MAX_TIME_S = 1e5
+DIMENSION_RANGE_M = (1e-6, 100.0)
+
+
+#: Node positions farther than this from the origin, and gradient lengths outside this range, are not
+#: shapes of a body (lengths are at most 100 m; a gradient of length 0.01 or 100 is a 100-fold squeeze
+#: or stretch); frame times beyond MAX_TIME_S (s) neither.
+MAX_POSITION_M = 1e3
+GRADIENT_LENGTH_RANGE = (1e-2, 1e2)
+
+
+def check_nodal_frames(frames: NodalFrames, source, advice: str = "re-run msc reconstruct") -> NodalFrames:
+    """InputError unless the frames are finite, in time order, and plausible shapes of a body (what to
+    do: ``advice``)."""
+    where = str(source)
+    if not (math.isfinite(frames.length_m) and math.isfinite(frames.height_m) and frames.length_m > 0
+            and frames.height_m > 0):
+        raise InputError(f"{where}: the body's length and height must be positive finite numbers (m), got "
+                         f"{frames.length_m!r} and {frames.height_m!r}")
+    t = np.asarray(frames.times_s, float)
+    q = np.asarray(frames.q, float)
+    if len(t) != len(q):
+        raise InputError(f"{where}: {len(t)} times for {len(q)} frames")
+    if not (np.isfinite(t).all() and np.isfinite(q).all()):
+        raise InputError(f"{where}: a time or nodal coordinate is NaN or infinite; {advice}")
+    if np.abs(t).max(initial=0.0) > MAX_TIME_S:
+        raise InputError(f"{where}: a frame time is {np.abs(t).max():.3g} s; times are in s (at most {MAX_TIME_S:g})")
+    if len(t) > 1 and np.any(np.diff(t) <= 0):
+        k = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+        raise InputError(f"{where}: frame {k}: the times must increase (got {t[k - 1]:g} s, then {t[k]:g} s)")
+    nodes = q.reshape(len(q), -1, 6)
+    far = np.abs(nodes[..., :2]).max(initial=0.0)
+    if far > MAX_POSITION_M:
+        raise InputError(f"{where}: a node lies {far:.3g} m from the origin; shapes are in m (at most "
+                         f"{MAX_POSITION_M:g} m): were they written in another unit?")
+    lo, hi = GRADIENT_LENGTH_RANGE
+    chords = np.linalg.norm(np.diff(nodes[..., :2], axis=1), axis=-1) / (frames.length_m / frames.n_elements)
+    bad = (chords < lo) | (chords > hi)
+    if bad.any():
+        k, e = (int(v[0]) for v in np.nonzero(bad))
+        raise InputError(f"{where}: frame {k}, element {e + 1}: its nodes are {chords[k, e]:.3g} element lengths "
+                         f"apart (allowed {lo:g} to {hi:g}), a {'squeeze' if chords[k, e] < lo else 'stretch'} no body "
+                         f"takes; {advice}")
+    lengths = np.linalg.norm(nodes[..., 2:].reshape(len(q), -1, 2, 2), axis=-1)
+    bad = (lengths < lo) | (lengths > hi)
+    if bad.any():
+        k, n, g = (int(v[0]) for v in np.nonzero(bad))
+        raise InputError(f"{where}: frame {k}, node {n + 1}: |{('r_x', 'r_y')[g]}| = {lengths[k, n, g]:.3g}, a "
+                         f"{'squeeze' if lengths[k, n, g] < lo else 'stretch'} no body takes (allowed {lo:g} to {hi:g}); "
+                         f"{advice}")
+    return frames
+
+
+def _plausible(path: Path, points: PointsFile) -> PointsFile:
+    """InputFileError for numbers no measurement of a body has (huge coordinates or times, a frame whose
+    weights are all zero, stated dimensions outside the plan's range)."""
+    c = points.cloud
+    for what, values in (("x1, x2 (material coordinates)", c.material), ("X, Y (positions)", c.spatial)):
+        far = float(np.abs(values).max(initial=0.0))
+        if far > MAX_COORDINATE_M:
+            raise InputFileError(f"{path}: {what} reach {far:.3g} m; point coordinates are in m (at most "
+                                 f"{MAX_COORDINATE_M:g}): was the file written in another unit?")
+    late = float(np.abs(c.times_s).max(initial=0.0))
+    if late > MAX_TIME_S:
+        raise InputFileError(f"{path}: a frame time is {late:.3g} s; times are in s (at most {MAX_TIME_S:g})")
+    sums = np.bincount(c.frame, weights=c.weights, minlength=c.n_frames)
+    empty = np.flatnonzero(sums <= 0)
+    if len(empty):
+        raise InputFileError(f"{path}: frame {int(empty[0])} has no point of positive weight; a frame needs points "
+                             "(weights are mass coefficients > 0 for the points that count)")
+    lo, hi = DIMENSION_RANGE_M
+    for name in ("length_m", "height_m", "width_m"):
+        value = getattr(points, name)
+        if value is not None and not lo <= value <= hi:
+            raise InputFileError(f"{path}: {name} = {value:g} m is outside {lo:g} to {hi:g} m; give the body's "
+                                 "dimension in m")
+    return points
 
 
 def _cloud_from_rows(path, labels, time, x1, x2, X, Y, weight, line_of=None) -> PointCloud:
@@ -250,9 +329,10 @@ def _read_npz(path: Path) -> PointsFile:
                 raise InputFileError(f"{path}: array {k} must be one number in m, got {data[k].dtype} of shape "
                                      f"{data[k].shape}")
             value = float(data[k].reshape(-1)[0])
-            if math.isfinite(value) and value <= 0:
-                raise InputFileError(f"{path}: array {k} must be positive, got {value!r} m")
-            dims[k] = value if math.isfinite(value) else None
+            if math.isinf(value) or (math.isfinite(value) and value <= 0):
+                raise InputFileError(f"{path}: array {k} must be a positive number of m (or NaN: not stated), got "
+                                     f"{value!r}")
+            dims[k] = value if math.isfinite(value) else None  # NaN: the file does not state it
     return PointsFile(cloud, **dims)
 
 
@@ -264,6 +344,8 @@ def _load_json(path: Path, what: str) -> dict:
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         where = f"line {exc.lineno}, column {exc.colno}" if isinstance(exc, json.JSONDecodeError) else "encoding"
         raise InputFileError(f"{path}: not valid JSON ({where}: {getattr(exc, 'msg', exc)}); is it a {what} file?") from None
+    except RecursionError:
+        raise InputFileError(f"{path}: the JSON is nested too deeply to be a {what} file (it has a few levels)") from None
     if not isinstance(doc, dict):
         raise InputFileError(f"{path}: expected a JSON object with \"schema\", got {type(doc).__name__}")
     return doc

@@ -23,6 +23,7 @@ minimum_jerk 10 tau^3 - 15 tau^4 + 6 tau^5 (rest to rest, zero end accelerations
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,7 +32,10 @@ from numpy.typing import NDArray
 from scipy.interpolate import make_interp_spline
 
 from .ancf import Mesh, node_dofs
+from .ancf.forces import STANDARD_GRAVITY
 from .artifacts import Constraints, Keyframes, NodalFrames
+from .errors import InputError
+from .shapes_io import check_nodal_frames
 from .plan import Plan, ShapesReference
 
 
@@ -202,7 +206,9 @@ def load_nodal_frames(path: str | Path) -> NodalFrames:
     """Read a shapes.json written by `msc reconstruct` (schema msc.shapes/1, via pipeline.shapes_io).
 
     Also accepted (plain arrays): {"times_s": [...], "q": [[...], ...], "n_elements", "length_m", "height_m",
-    "width_m"?} or the same with "frames": [{"time_s", "q"}, ...] instead of times_s/q.
+    "width_m"?} or the same with "frames": [{"time_s", "q"}, ...] instead of times_s/q. Raises InputError
+    (the file and what is wrong) for a file that is not one, and for shapes no photo of a body gives
+    (``check_nodal_frames``).
     """
     path = Path(path)
     try:
@@ -210,13 +216,19 @@ def load_nodal_frames(path: str | Path) -> NodalFrames:
     except ImportError:  # pragma: no cover
         read_shapes = None
     if not path.is_file():
-        raise ValueError(f"{path}: no such shapes file; create it with `msc reconstruct ... --out {path.name}`")
+        raise InputError(f"{path}: no such shapes file; create it with `msc reconstruct ... --out {path.name}`")
+    if path.stat().st_size > MAX_SHAPES_BYTES:
+        raise InputError(f"{path}: {path.stat().st_size / 2**20:.0f} MB; a shapes file is at most "
+                         f"{MAX_SHAPES_BYTES / 2**20:.0f} MB (a few hundred frames)")
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
         if read_shapes is not None and isinstance(data, dict) and "schema" in data:
-            return read_shapes(path)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"cannot read shapes file {path}: {exc}") from None
+            return check_nodal_frames(read_shapes(path), path)
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read shapes file {path}: {exc}") from None
+    except RecursionError:
+        raise InputError(f"{path}: the JSON is nested too deeply to be a shapes file (msc.shapes/1 has a few "
+                         "levels)") from None
     try:
         if "frames" in data and "q" not in data:
             frames = data["frames"]
@@ -224,13 +236,65 @@ def load_nodal_frames(path: str | Path) -> NodalFrames:
             q = [f["q"] for f in frames]
         else:
             times, q = data.get("times_s", list(range(len(data["q"])))), data["q"]
-        return NodalFrames(
+        frames = NodalFrames(
             times_s=np.asarray(times, float), q=np.asarray(q, float), n_elements=int(data["n_elements"]),
             length_m=float(data["length_m"]), height_m=float(data["height_m"]),
             width_m=data.get("width_m"), method=str(data.get("method", "")),
         )
-    except (AttributeError, KeyError, TypeError, ValueError) as exc:  # AttributeError: not a JSON object
-        raise ValueError(f"{path} is not a shapes file (times_s, q, n_elements, length_m, height_m): {exc}") from None
+    except (AttributeError, KeyError, TypeError, ValueError, OverflowError) as exc:  # AttributeError: not an object
+        raise InputError(f"{path} is not a shapes file (times_s, q, n_elements, length_m, height_m): {exc}") from None
+    return check_nodal_frames(frames, path)
+
+
+#: A shapes file larger than this is refused before it is parsed.
+MAX_SHAPES_BYTES = 256 * 2**20
+
+
+def _check_length(plan: Plan, frames: NodalFrames, source) -> None:
+    """The plan's body and the photographed one must be the same body (within LENGTH_TOLERANCE)."""
+    L = plan.body.length_m
+    if abs(frames.length_m - L) > LENGTH_TOLERANCE * L:
+        raise InputError(f"{source} describes a body {frames.length_m:.4g} m long, body.length_m is {L:.4g} m "
+                         f"({100 * (frames.length_m / L - 1):+.1f} %, more than the {100 * LENGTH_TOLERANCE:g} % "
+                         "allowed): they are not the same body; fix body.length_m, or reconstruct the photos with the "
+                         "right --length")
+
+
+#: How far the length in a shapes file may differ from body.length_m.
+LENGTH_TOLERANCE = 0.1
+#: A support holds a node the prescribed motion moves by more than this (positions: share of L;
+#: gradients: dimensionless): the plan contradicts itself.
+SUPPORT_TOLERANCE = (0.1, 0.2)
+
+
+def check_supports_allow(plan: Plan, mesh: Mesh, constraints: Constraints) -> None:
+    """InputError when the motion moves a coordinate that a support holds: a prescribed motion the
+    supports forbid (a wrong fixed end in the photos, a pinned node the plan bends). The quarter
+    circle's end shape, or every keyframe, against the reference at the support dofs."""
+    supports = support_dofs_of(plan)
+    if len(supports) == 0:
+        return
+    qc = plan.motion.quarter_circle
+    if qc is not None:
+        targets, names = quarter_circle_targets(mesh, qc.radius_m, qc.gradients)[None], ["the quarter-circle motion"]
+    else:
+        kf = constraints.keyframes
+        targets = np.asarray(kf.q)
+        names = [f"keyframe {int(i)} of {plan.resolve(plan.motion.keyframes.shapes)}" for i in kf.frames]
+    delta = np.abs(np.asarray(targets)[:, supports] - mesh.reference[supports])
+    limit = np.where(supports % 6 < 2, SUPPORT_TOLERANCE[0] * mesh.length_m, SUPPORT_TOLERANCE[1])
+    over = delta > limit
+    if not over.any():
+        return
+    k, j = (int(v[0]) for v in np.nonzero(over))
+    d = int(supports[j])
+    node, comp = d // 6 + 1, COMPONENT_NAMES[d % 6]
+    kind = "clamped" if node in plan.supports.clamped else "pinned"
+    amount = f"{1e3 * delta[k, j]:.3g} mm ({100 * delta[k, j] / mesh.length_m:.0f} % of L)" if d % 6 < 2 else \
+        f"{delta[k, j]:.3g}"
+    raise InputError(f"{names[k]} moves node {node} ({comp}) by {amount}, but supports.{kind} holds it: the supports "
+                     "forbid this motion; free that node, or check where the body meets the mount (the photos' "
+                     "fixed end, msc reconstruct --fixed-end)")
 
 
 def keyframe_times(plan: Plan, frames: NodalFrames, idx: list[int]) -> tuple[NDArray, str]:
@@ -273,6 +337,7 @@ def build_constraints(plan: Plan, mesh: Mesh, keyframes: NodalFrames | None = No
         kf = plan.motion.keyframes
         if keyframes is None:
             keyframes = load_nodal_frames(plan.resolve(kf.shapes))
+        _check_length(plan, keyframes, plan.resolve(kf.shapes))
         if keyframes.q.shape[1] != mesh.n_dof:
             raise ValueError(
                 f"the keyframes have {keyframes.n_elements} elements, the body has {mesh.n_elements}: "
@@ -332,6 +397,7 @@ def build_mesh(plan: Plan) -> Mesh:
             raise ValueError(f"reference.frame {k} is out of range: the shapes file has {len(frames.times_s)} frames")
         if frames.n_elements != b.elements:
             raise ValueError(f"the reference shapes have {frames.n_elements} elements, body.elements is {b.elements}")
+        _check_length(plan, frames, plan.resolve(plan.reference.shapes))
         q = np.array(frames.q[k], dtype=float)
         if plan.reference.thickness == "plan":
             q = plan_thickness(plan, q[None], plan.resolve(plan.reference.shapes))[0]
@@ -339,3 +405,26 @@ def build_mesh(plan: Plan) -> Mesh:
     if kind == "tapered":
         return Mesh.tapered(b.elements, b.length_m, b.taper.root_height_m, b.taper.tip_height_m, b.width_m)
     return Mesh.straight(b.elements, b.length_m, b.root_height_m, b.width_m)
+
+
+def plan_gravity(plan: Plan) -> tuple[tuple[float, float], str]:
+    """The gravity vector of a run (m/s^2, in the plan's frame) and where its direction came from.
+
+    With photos (the reference or the keyframes from a shapes.json), the frame is the one msc reconstruct
+    chose: x along the rest body at its clamp, which a tilted clamp turns against the image's rows, so
+    "down" is the shapes file's gravity_direction. Otherwise -y.
+    """
+    if not plan.body.gravity:
+        return (0.0, 0.0), "off (body.gravity: false)"
+    sources = []
+    if isinstance(plan.reference, ShapesReference):
+        sources.append(plan.resolve(plan.reference.shapes))
+    if plan.motion.keyframes is not None:
+        sources.append(plan.resolve(plan.motion.keyframes.shapes))
+    for path in sources:
+        if Path(path).is_file():
+            direction = load_nodal_frames(path).gravity_direction
+            if direction is not None:
+                g = STANDARD_GRAVITY * np.asarray(direction, float)
+                return (float(g[0]), float(g[1])), f"down as photographed ({Path(path).name}: gravity_direction)"
+    return (0.0, -STANDARD_GRAVITY), "-y (the plan's frame)"

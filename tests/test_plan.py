@@ -91,3 +91,40 @@ def test_relative_paths_resolve_against_the_plan_folder(tmp_path):
     p.write_text(MINIMAL.replace("quarter_circle: {radius_m: 0.25}", "keyframes: {shapes: shapes.json}"))
     plan = load_plan(p)
     assert plan.resolve(plan.motion.keyframes.shapes) == tmp_path / "sub" / "shapes.json"
+
+
+@pytest.mark.parametrize("old, new, where, message", [
+    ("length_m: 0.5", "length_m: .inf", "x.yaml:2: body.length_m", "finite number"),
+    ("length_m: 0.5", "length_m: 1e300", "x.yaml:2: body.length_m", "less than or equal to 100 (m)"),
+    ("width_m: 0.015", "width_m: 1e-300", "x.yaml:4: body.width_m", "greater than or equal to 0.000001 (m)"),
+    ("duration_s: 0.01", "duration_s: .nan", "x.yaml:6: motion.duration_s", "finite number"),
+    ("width_m: 0.015", "width_m: 0.015\n  elements: 100000", "x.yaml:5: body.elements", "less than or equal to 1000"),
+    ("width_m: 0.015", "width_m: 0.015\n  material: {youngs_modulus_pa: -5}", "body.material.youngs_modulus_pa",
+     "greater than or equal to 1"),
+    ("width_m: 0.015", "width_m: 0.015\nsupports: {clamped: [1, 2, 3, 4, 5, 6, 7, 8, 9]}", "supports.clamped",
+     "every node (1..9) is clamped"),
+    ("width_m: 0.015", "width_m: 0.015\nconstraints: {nodes: [1], quantities: all}", "constraints",
+     "the constraints prescribe nothing"),
+    ("duration_s: 0.01", "duration_s: 100", "output.sample_interval_s", "needs about"),
+    ("radius_m: 0.25}", "radius_m: 0.25}\npressure: {mode: shared, min_pa: 5.0e5, max_pa: 1.0e5, chambers: "
+     "[{x1_start_m: 0.1, x1_end_m: 0.2, offset_m: 0.05, height_m: 0.05}]}", "pressure.min_pa", "is above max_pa"),
+])
+def test_absurd_and_contradictory_numbers_are_refused_at_the_boundary(old, new, where, message):
+    """Infinite, non-finite and out-of-range numbers, a body that cannot move, constraints that prescribe
+    nothing, a run too large for memory: one PlanError that names the field (and the line)."""
+    assert old in MINIMAL
+    with pytest.raises(PlanError) as err:
+        parse_plan(MINIMAL.replace(old, new), "x.yaml")
+    assert where in str(err.value) and message in str(err.value), str(err.value)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("a: &a [x, x, x, x, x, x, x, x, x, x]\n" + "".join(
+        f"{c}: &{c} [{', '.join(['*' + p] * 10)}]\n" for p, c in zip("abcdef", "bcdefg")), "expands to more than"),
+    ("a: " + "[" * 5000 + "]" * 5000 + "\n", "nested too deeply"),
+    ("a: " + "[" * 60 + "]" * 60 + "\n", "nested more than 40 levels"),
+    ("# " + "x" * 1_000_001 + "\n", "characters; a plan is a short YAML file"),
+])
+def test_yaml_bombs_and_deep_nesting_are_refused_before_they_are_built(text, message):
+    with pytest.raises(PlanError, match=message):
+        parse_plan(text, "bomb.yaml")

@@ -113,12 +113,14 @@ pressure:
 """
 
 
-def _shapes_file(tmp_path, times, qs):
+def _shapes_file(tmp_path, times, qs, gravity_direction=None):
     doc = {"schema": "msc.shapes/1", "units": {"length": "m", "time": "s", "gradients": "1"},
            "mesh": {"n_elements": 8, "length_m": L, "height_m": H, "width_m": W},
            "coordinate_order": ["x", "y", "r_x1", "r_x2", "r_y1", "r_y2"], "method": "truth",
            "frames": [{"time_s": float(t), "nodes": np.asarray(q).reshape(-1, 6).tolist(), "rms_residual_m": 0.0,
                        "max_residual_m": 0.0} for t, q in zip(times, qs)]}
+    if gravity_direction is not None:
+        doc["gravity_direction"] = list(gravity_direction)
     (tmp_path / "shapes.json").write_text(json.dumps(doc))
 
 
@@ -185,3 +187,28 @@ def test_method_fit_needs_keyframes_and_chambers():
     assert parse_plan(spaced).pressure_method == "project"
     with pytest.raises(PlanError, match="chamber pressures"):
         parse_plan(spaced.replace("  fit: {dynamic: false}", "  method: fit"))
+
+
+def test_a_tilted_clamp_uses_the_photos_direction_of_gravity(tmp_path):
+    """A body clamped 15 degrees below the horizontal: in the photos' frame (x along the clamp) gravity
+    points 15 degrees behind -y, as shapes.json's gravity_direction says. The run takes it from there and
+    reads back 0, 80 and 160 kPa (1e-9 of the peak); the same photos with gravity along -y are 2.2 % off."""
+    tilt = np.radians(15.0)
+    down = (-np.sin(tilt), -np.cos(tilt))
+    mesh = Mesh.straight(8, L, H, W)
+    model = build_model(mesh, MATERIAL, 9.81 * np.array(down))
+    layout = build_layout(mesh, SimpleNamespace(mode="shared", points=[], chambers=[SimpleNamespace(
+        x1_start_m=0.002, x1_end_m=0.11, offset_m=0.0038, height_m=0.0046, line="main", polygon_m=None)]))
+    pressures = np.array([0.0, 8e4, 1.6e5])
+    qs = [solve_static(model, clamped_dofs(0), pressures_pa=[p], chamber_blocks=layout.element_blocks).q
+          for p in pressures]
+    text = SAMPLE_PLAN.format(extra="", duration="").replace("frame: 0}", "frame: 0, thickness: photo}")
+    errors = {}
+    for name, direction in (("photos", down), ("-y", None)):
+        _shapes_file(tmp_path, [0.0, 1.0, 2.0], qs, direction)
+        s = run_plan(parse_plan(text, tmp_path / "plan.yaml"), tmp_path / f"run_{name}", figures="none").summary
+        got = np.array([f["pressures_pa"][0] for f in s["keyframe_fit"]])
+        errors[name] = np.abs(got - pressures).max() / pressures.max()
+        assert s["gravity_m_s2"] == pytest.approx(list(9.81 * np.array(direction if direction else (0.0, -1.0))))
+    assert errors["photos"] < 1e-6, errors
+    assert errors["-y"] > 1e-2, errors

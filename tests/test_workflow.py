@@ -116,31 +116,47 @@ def test_replay_exports_the_pressure_channel(demo_run, tmp_path):
 
 
 def test_killed_run_leaves_readable_log_and_no_half_written_schedule(demo_run, tmp_path):
+    """SIGKILL mid-forward (nothing can clean up): the run folder keeps its earlier outputs and gets no
+    new one; the killed run's staging folder holds a readable, incomplete log, and the next run in the
+    folder files it as failed-<time>-killed-<pid>/."""
+    from pipeline.atomic import StagedRun
+
     run = tmp_path / "killed"
     run.mkdir()
     shutil.copy(demo_run / "shapes.json", run / "shapes.json")
     shutil.copy(demo_run / "plan.yaml", run / "plan.yaml")
+    (run / "pressure.csv").write_text("earlier run\n")
     proc = subprocess.Popen([MSC, "control", str(run / "plan.yaml"), "--out", str(run), "--quiet"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    staged = None
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:  # wait until the inverse stage is on disk, then kill mid-forward
             time.sleep(0.2)
-            if (run / "run.mcap").exists():
+            logs = list(run.glob(".staging-*/run.mcap"))
+            if logs:
                 try:
-                    done = {s.name for s in stages(read_run(run / "run.mcap")) if s.status == "end"}
+                    done = {s.name for s in stages(read_run(logs[0])) if s.status == "end"}
                 except Exception:  # noqa: BLE001  (a chunk being written)
                     continue
                 if "inverse" in done:
+                    staged = logs[0].parent
                     break
         assert proc.poll() is None, "the run finished before it could be killed"
         os.killpg(proc.pid, signal.SIGKILL)
     finally:
         proc.wait(timeout=30)
-    log = read_run(run / "run.mcap")
+    log = read_run(staged / "run.mcap")
     assert not log.complete
     done = {s.name for s in stages(log) if s.status == "end"}
     assert {"model", "trajectory", "inverse"} <= done and "pressure" not in done
     assert log.on("/inverse/multipliers")
-    assert not (run / "pressure.csv").exists()
-    assert not [p for p in run.iterdir() if p.name.startswith(".") or p.suffix == ".tmp"]
+    assert (run / "pressure.csv").read_text() == "earlier run\n"  # untouched
+    assert sorted(p.name for p in run.iterdir() if not p.name.startswith(".staging-")) == [
+        "plan.yaml", "pressure.csv", "shapes.json"]
+    assert not [p for p in staged.iterdir() if p.suffix == ".tmp"]
+    later = StagedRun(run)
+    (recovered,) = later.recovered
+    assert recovered.name.startswith("failed-") and recovered.name.endswith(f"killed-{proc.pid}")
+    assert (recovered / "run.mcap").is_file() and not staged.exists()
+    later.abandon()

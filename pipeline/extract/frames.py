@@ -58,6 +58,10 @@ def natural_key(path: Path):
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", path.name)]
 
 
+#: Photo times beyond this (s) are refused (a plan's motion lasts at most 1e5 s).
+MAX_TIME_S = 1e5
+
+
 def list_frames(folder: Path) -> FolderListing:
     """Images of a folder in order, from frames.csv if there is one, else every image by natural name."""
     folder = Path(folder)
@@ -100,6 +104,9 @@ def _read_frames_csv(folder: Path, table: Path) -> FolderListing:
                 raise ExtractionError(f"{table}: row {k + 1} time {row['time']!r} is not a number (s)") from None
             if not np.isfinite(times[-1]):
                 raise ExtractionError(f"{table}: row {k + 1} time {row['time']!r} is not a finite number (s)")
+            if abs(times[-1]) > MAX_TIME_S:
+                raise ExtractionError(f"{table}: row {k + 1} time {row['time']!r} s is beyond {MAX_TIME_S:g} s; times "
+                                      "are in s from the first photo (a plan's motion lasts at most that)")
         for name in extra:
             text = (row.get(name) or "").strip()
             try:

@@ -121,6 +121,10 @@ def workspace(system: steps.StepSystem, n_dof: int) -> steps.Workspace:
     )
 
 
+#: The compiled step loop returns to Python after this many steps times dofs (about 0.2 s of work).
+RETURN_EVERY_DOF_STEPS = 1_000_000
+
+
 def integrate(
     model: BeamModel,
     q0: NDArray,
@@ -195,7 +199,10 @@ def integrate(
         sens = _sensitivity_state(system, w, pressure_sensitivity, n_steps, n_out)
         if out_index[0] >= 0:
             sens.OUT[out_index[0]][system.free] = sens.S_q
-    chunk = n_steps if progress is None else max(1, n_steps // 100)
+    # the compiled loop returns every 1 % of the steps and at least every ~0.2 s of work, so that progress
+    # is drawn and a stop signal (Ctrl-C, SIGTERM) is handled at once, however long the run
+    budget = RETURN_EVERY_DOF_STEPS // (n_dof * (4 if sens is not None else 1))
+    chunk = max(1, min(n_steps // 100 if progress is not None else n_steps, budget))
     while istate[0] <= n_steps:
         k_first = int(istate[0])
         k_stop = min(n_steps, k_first + chunk - 1)
