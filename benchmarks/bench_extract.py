@@ -15,8 +15,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from pipeline.extract import ExtractOptions, extract_folder, read_image
-from pipeline.reconstruct import reconstruct
+from msc.pipeline.extract import ExtractOptions, extract_folder, read_image
+from msc.pipeline.reconstruct import reconstruct
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_images"
 

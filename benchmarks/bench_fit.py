@@ -22,13 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.ancf import Material, Mesh, build_model
-from pipeline.calibrate import FitChoice, calibrate, photo_observations
-from pipeline.integrate.static import stress_free_reference
-from pipeline.plan import load_plan
-from pipeline.pressure import build_layout
-from pipeline.pressure.fit import dynamic_fit, quasi_static_fit, residual_map
-from pipeline.trajectory import support_dofs_of
+from msc.pipeline.ancf import Material, Mesh, build_model
+from msc.pipeline.calibrate import FitChoice, calibrate, photo_observations
+from msc.pipeline.integrate.static import stress_free_reference
+from msc.pipeline.plan import load_plan
+from msc.pipeline.pressure import build_layout
+from msc.pipeline.pressure.fit import dynamic_fit, quasi_static_fit, residual_map
+from msc.pipeline.trajectory import support_dofs_of
 
 HERE = Path(__file__).resolve().parent.parent / "sample_images"
 

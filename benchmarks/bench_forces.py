@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from pipeline.ancf import (
+from msc.pipeline.ancf import (
     Material,
     Mesh,
     build_model,
@@ -28,7 +28,7 @@ from pipeline.ancf import (
     elastic_forces,
     elastic_tangent,
 )
-from pipeline.ancf.forces import internal_forces
+from msc.pipeline.ancf.forces import internal_forces
 
 
 def median_time(fn, repeats: int) -> float:

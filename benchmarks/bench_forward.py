@@ -27,8 +27,8 @@ import warnings
 
 import numpy as np
 
-from pipeline.ancf import Material, Mesh, build_model, clamped_dofs
-from pipeline.integrate import GeneralizedAlpha, integrate
+from msc.pipeline.ancf import Material, Mesh, build_model, clamped_dofs
+from msc.pipeline.integrate import GeneralizedAlpha, integrate
 
 L, H, W, E, RHO, MU = 0.112, 0.015, 0.015, 1.2e6, 1130.0, 1000.0
 STEPS, DT, RHO_INF = 500, 1e-4, 0.5

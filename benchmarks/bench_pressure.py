@@ -11,7 +11,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from test_pressure_stage import chamber_per_element, paper_actuation, section  # noqa: E402
 
-from pipeline.pressure import pressure_stage  # noqa: E402
+from msc.pipeline.pressure import pressure_stage  # noqa: E402
 
 
 def best(fn, repeat=3):

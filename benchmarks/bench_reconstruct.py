@@ -11,8 +11,8 @@ import tracemalloc
 
 import numpy as np
 
-from pipeline.artifacts import PointCloud
-from pipeline.reconstruct import reconstruct
+from msc.pipeline.artifacts import PointCloud
+from msc.pipeline.reconstruct import reconstruct
 
 L, H, F, N = 0.5, 0.2, 100, 20_000
 

@@ -30,9 +30,9 @@ for _name in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS", "OM
 
 def demo_folder(folder: Path) -> Path:
     """The demo's shapes.json (as `msc reconstruct ... --length 0.112 --elements 16`) and plan.yaml."""
-    from pipeline.extract import ExtractOptions, extract_folder
-    from pipeline.reconstruct import reconstruct
-    from pipeline.shapes_io import write_shapes
+    from msc.pipeline.extract import ExtractOptions, extract_folder
+    from msc.pipeline.reconstruct import reconstruct
+    from msc.pipeline.shapes_io import write_shapes
 
     photos = ROOT / "sample_images" / "pneunet_ramp"
     extraction = extract_folder(photos, ExtractOptions(length_m=0.112))
@@ -43,7 +43,7 @@ def demo_folder(folder: Path) -> Path:
 
 
 def sweep_of(plan: Path, runs: int, folder: Path):
-    from pipeline.sweep import parse_sweep
+    from msc.pipeline.sweep import parse_sweep
 
     text = (f"plan: {plan}\ndesign: {{kind: list}}\nparameters:\n"
             f"  - {{path: body.material.youngs_modulus_pa, scale: true, values: {[1.0] * runs}}}\n")
@@ -51,8 +51,8 @@ def sweep_of(plan: Path, runs: int, folder: Path):
 
 
 def timed_sweep(prepared, out: Path, workers: int, task=None):
-    from pipeline.sweep.engine import EngineOptions, run_sweep
-    from pipeline.sweep.task import run_one
+    from msc.pipeline.sweep.engine import EngineOptions, run_sweep
+    from msc.pipeline.sweep.task import run_one
 
     return run_sweep(prepared, out, EngineOptions(workers=workers), task=task or run_one)
 
@@ -64,9 +64,9 @@ def main() -> None:
     parser.add_argument("--noop-tasks", type=int, default=200, help="no-op tasks for the engine's cost")
     args = parser.parse_args()
 
-    from pipeline.sweep import prepare
-    from pipeline.sweep.task import noop, run_one
-    from pipeline.warmup import warm_up
+    from msc.pipeline.sweep import prepare
+    from msc.pipeline.sweep.task import noop, run_one
+    from msc.pipeline.warmup import warm_up
 
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} "
           f"{os.getloadavg()[2]:.2f} (1, 5, 15 min) at the start")

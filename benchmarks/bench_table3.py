@@ -18,10 +18,10 @@ import time
 
 import numpy as np
 
-from pipeline.ancf import Material, Mesh, build_model
-from pipeline.dynamics import InverseOptions, forward_check, inverse_dynamics
-from pipeline.plan import parse_plan
-from pipeline.trajectory import build_constraints, support_dofs_of
+from msc.pipeline.ancf import Material, Mesh, build_model
+from msc.pipeline.dynamics import InverseOptions, forward_check, inverse_dynamics
+from msc.pipeline.plan import parse_plan
+from msc.pipeline.trajectory import build_constraints, support_dofs_of
 
 PAPER = {(1, 8): 6.0, (1, 10): 8.0, (1, 12): 10.0, (2, 8): 8.0, (2, 10): 11.0, (2, 12): 14.0}
 PLAN = """\

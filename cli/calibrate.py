@@ -64,12 +64,12 @@ def calibrate_command(
     quiet: Quiet = False,
     verbose: Verbose = False,
 ) -> None:
-    from pipeline.calibrate import FitChoice, calibrate, photo_observations, read_table, write_calibration
-    from pipeline.errors import ConvergenceError, InputError
-    from pipeline.plan import PlanError, load_plan
-    from pipeline.pressure.layout import build_layout
-    from pipeline.record import NULL_RECORDER
-    from pipeline.trajectory import build_mesh
+    from msc.pipeline.calibrate import FitChoice, calibrate, photo_observations, read_table, write_calibration
+    from msc.pipeline.errors import ConvergenceError, InputError
+    from msc.pipeline.plan import PlanError, load_plan
+    from msc.pipeline.pressure.layout import build_layout
+    from msc.pipeline.record import NULL_RECORDER
+    from msc.pipeline.trajectory import build_mesh
 
     check_quiet_verbose(quiet, verbose)
     if (photos is None) == (table is None):
@@ -102,8 +102,8 @@ def calibrate_command(
         fail(f"{plan_path}: {exc}")
     n_params = 1 + (len(channels) if choice.effectiveness else 0) + int(choice.offset) + int(choice.mooney)
 
-    from pipeline.atomic import StagedRun
-    from pipeline.errors import Interrupted
+    from msc.pipeline.atomic import StagedRun
+    from msc.pipeline.errors import Interrupted
 
     from .console import CRASH, OUT_OF_MEMORY
 
@@ -115,7 +115,7 @@ def calibrate_command(
     try:
         recorder = NULL_RECORDER
         if not no_log:
-            from pipeline.record_files import open_recorders
+            from msc.pipeline.record_files import open_recorders
 
             inputs = [source] if source.is_file() else sorted(x for x in source.iterdir() if x.is_file())
             recorder_cm = open_recorders(staged.path, plan_path, inputs, name="calibrate")
@@ -188,8 +188,8 @@ def _reconstruct_photos(folder: Path, shapes_path: Path, plan, scale, marker_siz
 
 
 def _photo_observations(shapes_path: Path, channels, n_params: int, make, source: str):
-    from pipeline.errors import InputError
-    from pipeline.shapes_io import InputFileError, read_frame_columns, read_shapes
+    from msc.pipeline.errors import InputError
+    from msc.pipeline.shapes_io import InputFileError, read_frame_columns, read_shapes
 
     try:
         frames = read_shapes(shapes_path)

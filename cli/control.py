@@ -20,11 +20,11 @@ class FigureFormat(str, Enum):
 
 
 def _open_recorder(no_log: bool, out_dir: Path, plan_path: Path, info: dict):
-    from pipeline.record import NullRecorder
+    from msc.pipeline.record import NullRecorder
 
     if no_log:
         return NullRecorder()
-    from pipeline.record_files import open_recorders
+    from msc.pipeline.record_files import open_recorders
 
     return open_recorders(out_dir, plan_path, info=info)
 
@@ -64,8 +64,8 @@ def control(
     """
     from contextlib import nullcontext
 
-    from pipeline.errors import ConvergenceError
-    from pipeline.plan import PlanError, load_plan, plan_inputs
+    from msc.pipeline.errors import ConvergenceError
+    from msc.pipeline.plan import PlanError, load_plan, plan_inputs
 
     check_quiet_verbose(quiet, verbose)
     try:
@@ -78,8 +78,8 @@ def control(
         fail(f"{out}: is a file; --out must name a run folder")
     from numpy.linalg import LinAlgError
 
-    from pipeline.atomic import StagedRun
-    from pipeline.errors import Interrupted
+    from msc.pipeline.atomic import StagedRun
+    from msc.pipeline.errors import Interrupted
 
     from .console import CRASH, OUT_OF_MEMORY
 
@@ -90,8 +90,8 @@ def control(
     code = None
     recorder = None
     try:
-        from pipeline import run as run_module
-        from pipeline.record_files import new_run_id, provenance
+        from msc.pipeline import run as run_module
+        from msc.pipeline.record_files import new_run_id, provenance
 
         # a missing input is reported by the stage that reads it, with what to do; hash only what exists
         inputs = [Path(p) for p in plan_inputs(plan).values() if Path(p).is_file()]

@@ -66,7 +66,7 @@ def export(
     Exit codes: 0 done, 1 bad input (no run folder, no or broken pressure.csv, an output that cannot be
     written), 2 usage (a bad rate, duration or option).
     """
-    from pipeline import export as ex
+    from msc.pipeline import export as ex
 
     check_quiet_verbose(quiet, verbose)
     _positive(rate, "--rate", allow_zero=False, maximum=ex.RATE_RANGE_HZ[1])

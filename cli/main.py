@@ -33,7 +33,7 @@ from typing import Annotated  # noqa: E402
 
 import typer  # noqa: E402
 
-from pipeline import __version__
+from msc.pipeline import __version__
 
 app = typer.Typer(
     name="msc",
@@ -96,7 +96,7 @@ def _stop_on_signals() -> None:
     filed away on the way out. Inside a callback from C (numba compiling a kernel) the exception would be
     lost: it is raised RETRY_S later instead (SIGALRM). A second signal during the clean-up ends the
     process at once."""
-    from pipeline.errors import Interrupted
+    from msc.pipeline.errors import Interrupted
 
     def deliver(frame) -> None:
         if _in_callback(frame):
@@ -133,7 +133,7 @@ def run() -> None:
     0.2-0.5 s per run and does nothing msc needs. An exception that no command turned into a message
     is a bug: one line naming a file with its traceback, and exit 4 (with -v, the traceback on stderr too).
     """
-    from pipeline.errors import Interrupted
+    from msc.pipeline.errors import Interrupted
 
     from .console import EXIT_INPUT, EXIT_INTERNAL, OUT_OF_MEMORY
 

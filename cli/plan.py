@@ -34,7 +34,7 @@ def draft_plan_text(frames, shapes_ref: str, source: str) -> str:
     """The text of a starting plan for the reconstructed ``frames`` (NodalFrames): the measured length
     and height, the photos as keyframes at their own times, and one cavity per element (the layout
     of docs/pressure.md) as a commented place to start the chamber layout."""
-    from pipeline import __version__
+    from msc.pipeline import __version__
 
     L, H, n = frames.length_m, frames.height_m, frames.n_elements
     times = [float(t) - float(frames.times_s[0]) for t in frames.times_s]
@@ -104,10 +104,10 @@ def draft(
     Exit codes: 0 done, 1 bad input (a missing or invalid shapes.json, an output that cannot be
     written), 2 usage (--out exists without --force).
     """
-    from pipeline import atomic
-    from pipeline.plan import PlanError, parse_plan
-    from pipeline.errors import InputError
-    from pipeline.shapes_io import check_nodal_frames, read_shapes
+    from msc.pipeline import atomic
+    from msc.pipeline.plan import PlanError, parse_plan
+    from msc.pipeline.errors import InputError
+    from msc.pipeline.shapes_io import check_nodal_frames, read_shapes
 
     check_quiet_verbose(quiet, verbose)
     if out.is_dir():

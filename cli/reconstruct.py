@@ -117,7 +117,7 @@ def reconstruct_command(
 ) -> None:
     """Parse and check the options, open the logs beside OUT, and run extraction (for photos or a video)
     and reconstruction; the logs are closed on every way out."""
-    from pipeline.record_files import open_recorders
+    from msc.pipeline.record_files import open_recorders
 
     check_quiet_verbose(quiet, verbose)
     method, fixed_end = method.value, fixed_end.value
@@ -142,8 +142,8 @@ def reconstruct_command(
     if exclude is not None and not exclude.is_file():
         fail(f"{exclude}: no such file; --exclude needs a mask image (PNG) of the photos' size")
     name = f"{out.stem}_reconstruct"
-    from pipeline.atomic import StagedRun
-    from pipeline.errors import Interrupted
+    from msc.pipeline.atomic import StagedRun
+    from msc.pipeline.errors import Interrupted
 
     from .console import CRASH, OUT_OF_MEMORY
 
@@ -220,10 +220,10 @@ def _run(input_path, out, elements, length, height, width, method, scale, marker
          markers, photo, is_video, recorder, display, shown: Path | None = None) -> None:
     """Extract (photos, video) or read (point file) and reconstruct into ``out`` (and its overlays
     beside it); ``shown`` is the path the messages name (the final one, when ``out`` is staged)."""
-    from pipeline.errors import InputError
-    from pipeline.reconstruct import ReconstructionError, check_shapes, reconstruct
-    from pipeline.record import NULL_RECORDER
-    from pipeline.shapes_io import InputFileError, check_nodal_frames, read_points, write_shapes
+    from msc.pipeline.errors import InputError
+    from msc.pipeline.reconstruct import ReconstructionError, check_shapes, reconstruct
+    from msc.pipeline.record import NULL_RECORDER
+    from msc.pipeline.shapes_io import InputFileError, check_nodal_frames, read_points, write_shapes
 
     method_key = method.strip().lower().replace("-", "_")
     recorder = NULL_RECORDER if recorder is None else recorder
@@ -232,7 +232,7 @@ def _run(input_path, out, elements, length, height, width, method, scale, marker
     extraction = None
     if input_path.is_dir() or is_video:
         try:
-            from pipeline.extract import ExtractionError, ExtractOptions, extract_folder, write_overlays
+            from msc.pipeline.extract import ExtractionError, ExtractOptions, extract_folder, write_overlays
         except ImportError as exc:
             fail(f"{input_path}: reading photos needs the imaging stage (pipeline.extract), which is not "
                   f"available in this build ({exc}); give a point file instead")

@@ -53,7 +53,7 @@ def replay(
     Exit codes: 0 done (also when the reader of a pipe stops early, as `| head` does), 1 missing or
     unreadable log, 2 bad usage (unknown topic, --csv without --topic).
     """
-    from pipeline import replay as rp
+    from msc.pipeline import replay as rp
 
     check_quiet_verbose(quiet, verbose)
     if csv is not None and topic is None:

@@ -22,9 +22,9 @@ EXIT_INTERRUPTED = 130
 
 def _interrupts() -> tuple[type[BaseException], ...]:
     """KeyboardInterrupt, and the Interrupted that cli.main.run raises on SIGINT/SIGTERM/SIGHUP."""
-    import pipeline.errors
+    import msc.pipeline.errors
 
-    stop = getattr(pipeline.errors, "Interrupted", None)
+    stop = getattr(msc.pipeline.errors, "Interrupted", None)
     return (KeyboardInterrupt,) + ((stop,) if stop is not None else ())
 
 
@@ -127,7 +127,7 @@ def _duration(seconds: float) -> str:
 def _photos_of(plan, plan_path: Path, photos: Optional[Path], noise_correlation_px: float) -> dict:
     """The photos section for --uncertainty: the photos the plan's shapes.json came from (its source,
     or --photos), read again with that file's elements, length and method."""
-    from pipeline.sweep.spec import _shapes_fields
+    from msc.pipeline.sweep.spec import _shapes_fields
 
     fields = _shapes_fields(plan)
     if not fields:
@@ -201,8 +201,8 @@ def sweep_command(
     quiet: Quiet = False,
     verbose: Verbose = False,
 ) -> None:
-    from pipeline.sweep import SweepError, load_sweep, prepare, read_results, sweep_from_spec
-    from pipeline.sweep.engine import EngineOptions, check_folder, run_sweep, write_summary
+    from msc.pipeline.sweep import SweepError, load_sweep, prepare, read_results, sweep_from_spec
+    from msc.pipeline.sweep.engine import EngineOptions, check_folder, run_sweep, write_summary
 
     check_quiet_verbose(quiet, verbose)
     if (sweep_path is None) == (uncertainty is None):
@@ -223,8 +223,8 @@ def sweep_command(
 
     try:
         if uncertainty is not None:
-            from pipeline.plan import PlanError, load_plan
-            from pipeline.sweep.uncertainty import uncertainty_spec
+            from msc.pipeline.plan import PlanError, load_plan
+            from msc.pipeline.sweep.uncertainty import uncertainty_spec
 
             try:
                 plan = load_plan(uncertainty)
@@ -242,7 +242,7 @@ def sweep_command(
     for message in prepared.warnings:
         warn(message)
     if uncertainty is not None:
-        from pipeline import atomic
+        from msc.pipeline import atomic
 
         out.mkdir(parents=True, exist_ok=True)
         atomic.write_text(out / "sweep.yaml", "# made by msc sweep --uncertainty; "
@@ -257,7 +257,7 @@ def sweep_command(
             if no_log:
                 outcome = run_sweep(prepared, out, options, on_progress=progress)
             else:
-                from pipeline.record_files import open_recorders
+                from msc.pipeline.record_files import open_recorders
 
                 log_source = out / "sweep.yaml" if uncertainty is not None else sweep.path
                 with open_recorders(out, log_source, prepared.inputs, rrd=False, mcap=True,
@@ -277,8 +277,8 @@ def sweep_command(
     extra, band_lines = {}, []
     table = read_results(out / "results.parquet", prepared.schema)
     if uncertainty is not None or earlier is not None:
-        from pipeline.errors import InputError
-        from pipeline.sweep.uncertainty import band_summary, describe, pressure_band, write_band
+        from msc.pipeline.errors import InputError
+        from msc.pipeline.sweep.uncertainty import band_summary, describe, pressure_band, write_band
 
         try:
             band = pressure_band(table)

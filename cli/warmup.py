@@ -20,7 +20,7 @@ def warmup(quiet: Quiet = False, verbose: Verbose = False) -> None:
 
     Example: msc warmup
     """
-    from pipeline.warmup import warm_up
+    from msc.pipeline.warmup import warm_up
 
     check_quiet_verbose(quiet, verbose)
     t0 = time.perf_counter()

@@ -39,6 +39,9 @@ Coordinate = Annotated[float, Field(ge=-100.0, le=100.0, description="m")]
 MAX_ELEMENTS = 1000
 #: A run whose arrays would take more than this is refused before anything is allocated.
 MEMORY_LIMIT_BYTES = 4 * 2**30
+#: At most this many output samples (the paper's runs have 10001; a rig plays msc export's resampling):
+#: beyond it every array pass takes seconds, and a stop signal waits for the pass to end.
+MAX_OUTPUT_SAMPLES = 1_000_000
 
 
 # --- body -----------------------------------------------------------------------------------------
@@ -468,7 +471,13 @@ def estimated_run_bytes(plan: Plan, duration_s: float) -> int:
 
 
 def memory_problem(plan: Plan, duration_s: float) -> str | None:
-    """A message when the run would not fit in MEMORY_LIMIT_BYTES, else None."""
+    """A message when the run would not fit in MEMORY_LIMIT_BYTES or has more than MAX_OUTPUT_SAMPLES
+    output samples, else None."""
+    samples = duration_s / plan.output.sample_interval_s + 1
+    if samples > MAX_OUTPUT_SAMPLES:
+        return (f"a {duration_s:g} s motion sampled every {plan.output.sample_interval_s:g} s has {samples:.3g} "
+                f"output samples (at most {MAX_OUTPUT_SAMPLES:.0e}); use output.sample_interval_s of at least "
+                f"{duration_s / (MAX_OUTPUT_SAMPLES - 1):.3g} s (msc export resamples the schedule for a rig)")
     need = estimated_run_bytes(plan, duration_s)
     if need <= MEMORY_LIMIT_BYTES:
         return None

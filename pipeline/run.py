@@ -229,7 +229,7 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
     extras = {}
     if plan.pressure is not None:
         with stage("pressure", log=False):
-            from pipeline.pressure import pressure_stage, write_pressure_outputs
+            from msc.pipeline.pressure import pressure_stage, write_pressure_outputs
 
             pressure = pressure_stage(
                 model, supports, actuation, plan.pressure, recorder, inner_progress,

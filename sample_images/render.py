@@ -51,10 +51,10 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, position_at  # noqa: E402
-from pipeline.ancf.shapes import shape_functions, shape_gradients  # noqa: E402
-from pipeline.integrate import GeneralizedAlpha, Loads, integrate, solve_static  # noqa: E402
-from pipeline.pressure import build_layout  # noqa: E402
+from msc.pipeline.ancf import Material, Mesh, build_model, clamped_dofs, position_at  # noqa: E402
+from msc.pipeline.ancf.shapes import shape_functions, shape_gradients  # noqa: E402
+from msc.pipeline.integrate import GeneralizedAlpha, Loads, integrate, solve_static  # noqa: E402
+from msc.pipeline.pressure import build_layout  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 SUPERSAMPLE = 4

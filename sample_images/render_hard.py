@@ -41,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from render import SUPERSAMPLE, Camera, arc_q, body_polygon, rectangle, write_atomic  # noqa: E402
 
-from pipeline.ancf import Mesh, position_at  # noqa: E402
+from msc.pipeline.ancf import Mesh, position_at  # noqa: E402
 
 HERE = Path(__file__).resolve().parent / "hard_cases"
 L, H, W = 0.112, 0.015, 0.02

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-from pipeline.ancf.forces import (
+from msc.pipeline.ancf.forces import (
     _vectors,
     damping_forces,
     element_damping_matrix,
@@ -22,8 +22,8 @@ from pipeline.ancf.forces import (
     element_elastic_tangent,
     elastic_forces,
 )
-from pipeline.ancf.mesh import assemble_matrix, assemble_vector, free_dofs
-from pipeline.errors import ConvergenceError
+from msc.pipeline.ancf.mesh import assemble_matrix, assemble_vector, free_dofs
+from msc.pipeline.errors import ConvergenceError
 
 
 def alpha_parameters(rho_inf: float):

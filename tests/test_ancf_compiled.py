@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from pipeline.ancf import Material, Mesh, build_model, damping_forces, elastic_forces
-from pipeline.ancf.forces import _vectors, element_damping_forces, element_elastic_forces, inertia_forces
-from pipeline.ancf.mesh import assemble_vector
+from msc.pipeline.ancf import Material, Mesh, build_model, damping_forces, elastic_forces
+from msc.pipeline.ancf.forces import _vectors, element_damping_forces, element_elastic_forces, inertia_forces
+from msc.pipeline.ancf.mesh import assemble_vector
 
 CASES = {
     "tapered-split-bulk": (Mesh.tapered(5, 0.5, 0.2, 0.1, 0.015), Material(bulk_viscosity_pa_s=5e3)),
@@ -40,8 +40,8 @@ def test_inertia_forces_equal_dense_mass_product():
 # --- the fused one-pass kernel (forces.internal_forces) ----------------------------------------------
 from dataclasses import replace  # noqa: E402
 
-from pipeline.ancf.forces import build_quadrature, fused_layout, internal_forces  # noqa: E402
-from pipeline.dynamics import applied_forces_batch  # noqa: E402
+from msc.pipeline.ancf.forces import build_quadrature, fused_layout, internal_forces  # noqa: E402
+from msc.pipeline.dynamics import applied_forces_batch  # noqa: E402
 
 FUSED_CASES = {
     "straight-split-stress": (Mesh.straight(4, 0.5, 0.2, 0.015), Material()),

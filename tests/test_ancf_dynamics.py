@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from pipeline.integrate import GeneralizedAlpha, integrate
-from pipeline.ancf import (
+from msc.pipeline.integrate import GeneralizedAlpha, integrate
+from msc.pipeline.ancf import (
     Material,
     Mesh,
     build_model,

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.ancf import (
+from msc.pipeline.ancf import (
     Material,
     Mesh,
     build_model,

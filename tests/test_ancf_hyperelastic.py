@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, elastic_forces, node_dofs, point_force, strain_energy
-from pipeline.ancf.compiled import element_tangents
-from pipeline.ancf.forces import _vectors, assemble_vector, element_elastic_forces, element_elastic_tangent
-from pipeline.ancf.mesh import assemble_matrix
-from pipeline.integrate import solve_static
+from msc.pipeline.ancf import Material, Mesh, build_model, clamped_dofs, elastic_forces, node_dofs, point_force, strain_energy
+from msc.pipeline.ancf.compiled import element_tangents
+from msc.pipeline.ancf.forces import _vectors, assemble_vector, element_elastic_forces, element_elastic_tangent
+from msc.pipeline.ancf.mesh import assemble_matrix
+from msc.pipeline.integrate import solve_static
 
 LAWS = {
     "neo_hookean-split": Material(law="neo_hookean"),

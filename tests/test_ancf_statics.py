@@ -9,8 +9,8 @@ import pytest
 
 from elastica import cantilever_tip
 from fem_reference import BeamProblem, tip_displacement
-from pipeline.integrate import solve_static
-from pipeline.ancf import (
+from msc.pipeline.integrate import solve_static
+from msc.pipeline.ancf import (
     Material,
     Mesh,
     build_model,

@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.calibrate import FitChoice, calibrate, photo_observations, read_table, write_calibration
-from pipeline.calibrate.fit import Actuator, Observable, ParameterSet, offset_bounds, predict
-from pipeline.errors import InputError
-from pipeline.integrate.static import Equilibrium
-from pipeline.plan import load_plan, parse_plan
-from pipeline.pressure.layout import build_layout
-from pipeline.trajectory import build_mesh, support_dofs_of
+from msc.pipeline.calibrate import FitChoice, calibrate, photo_observations, read_table, write_calibration
+from msc.pipeline.calibrate.fit import Actuator, Observable, ParameterSet, offset_bounds, predict
+from msc.pipeline.errors import InputError
+from msc.pipeline.integrate.static import Equilibrium
+from msc.pipeline.plan import load_plan, parse_plan
+from msc.pipeline.pressure.layout import build_layout
+from msc.pipeline.trajectory import build_mesh, support_dofs_of
 
 PLAN = """\
 body:
@@ -57,7 +57,7 @@ def truth_equilibria(plan, pressures, E=None, law_update=None):
     the reference, each on its own (independent of the fit's continuation)."""
     from dataclasses import replace
 
-    from pipeline.ancf import Material, build_model
+    from msc.pipeline.ancf import Material, build_model
 
     mesh = build_mesh(plan)
     material = Material(**plan.body.material.model_dump())
@@ -169,7 +169,7 @@ def test_every_jacobian_column_matches_central_differences(tmp_path, sagged):
     supports = support_dofs_of(plan)
     reference = truth_equilibria(plan, [[0.0, 0.0]])[0] if sagged else mesh.reference
     actuator = Actuator(plan, reference, sagged, params, supports)
-    from pipeline.pressure.fit import residual_map
+    from msc.pipeline.pressure.fit import residual_map
 
     theta = params.theta(1.1e6, effectiveness=[0.9, 1.2], offset_m=2e-4, mooney=0.25)
     P = np.array([[5e4, 2e4], [1.5e5, 1e5]])
@@ -284,9 +284,9 @@ def test_the_calibrated_plan_reproduces_the_calibration_shapes_in_msc_control(tm
     """Photos (exact equilibria at E = 0.8 MPa) calibrated from a plan that guesses 1.2 MPa; msc control with
     the calibrated plan, the photos as keyframes and the quasi-static fit reads back the photographed
     pressures, and every photo's misfit is the one the calibration reported."""
-    from pipeline.artifacts import NodalFrames
-    from pipeline.run import run_plan
-    from pipeline.shapes_io import write_shapes
+    from msc.pipeline.artifacts import NodalFrames
+    from msc.pipeline.run import run_plan
+    from msc.pipeline.shapes_io import write_shapes
 
     plan_path = write_plan(tmp_path, elements=8)
     plan = load_plan(plan_path)

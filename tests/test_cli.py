@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cli.main import app
-from pipeline.ancf import Mesh
-from pipeline.artifacts import NodalFrames
-from pipeline.plan import load_plan
-from pipeline.record_files import open_recorders
-from pipeline.shapes_io import write_shapes
+from msc.cli.main import app
+from msc.pipeline.ancf import Mesh
+from msc.pipeline.artifacts import NodalFrames
+from msc.pipeline.plan import load_plan
+from msc.pipeline.record_files import open_recorders
+from msc.pipeline.shapes_io import write_shapes
 
 ROOT = Path(__file__).resolve().parents[1]
 MSC = str(Path(sys.executable).parent / "msc")
@@ -61,7 +61,7 @@ def test_help_flags(flag):
 
 @pytest.mark.parametrize("flag", ["-V", "--version"])
 def test_version_flags(flag):
-    from pipeline import __version__
+    from msc.pipeline import __version__
 
     r = runner.invoke(app, [flag])
     assert r.exit_code == 0 and r.output.strip() == f"msc {__version__}"
@@ -286,14 +286,14 @@ def test_exit_2_photos_without_scale_writes_nothing(tmp_path):
 
 
 def test_exit_3_numerical_failure_keeps_the_logs(tmp_path, monkeypatch):
-    from pipeline.errors import ConvergenceError
-    import pipeline.run
+    from msc.pipeline.errors import ConvergenceError
+    import msc.pipeline.run
 
     def diverge(plan, out, recorder, progress, **options):
         with recorder.stage("inverse"):
             raise ConvergenceError("implicit step at t = 0.001 s did not converge; reduce solver.time_step_s")
 
-    monkeypatch.setattr(pipeline.run, "run_plan", diverge)
+    monkeypatch.setattr(msc.pipeline.run, "run_plan", diverge)
     out = tmp_path / "run"
     r = runner.invoke(app, ["control", str(coarse_plan(tmp_path)), "--out", str(out)])
     assert r.exit_code == 3 and "numerical failure" in r.stderr and "time_step_s" in r.stderr
@@ -306,11 +306,11 @@ def test_exit_4_internal_error_is_one_line(tmp_path):
     """An exception no command turned into a message is a bug: one line, exit 4; -v adds the traceback."""
     script = textwrap.dedent(f"""
         import sys
-        import pipeline.run
+        import msc.pipeline.run
         def boom(*a, **k):
             raise KeyError("oops")
-        pipeline.run.run_plan = boom
-        from cli.main import run
+        msc.pipeline.run.run_plan = boom
+        from msc.cli.main import run
         sys.argv = ["msc", "control", {str(coarse_plan(tmp_path))!r}, "--out", {str(tmp_path / "run")!r}, "--no-log"] + sys.argv[1:]
         run()
     """)

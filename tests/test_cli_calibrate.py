@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from cli.main import app
+from msc.cli.main import app
 
 ROOT = Path(__file__).resolve().parents[1]
 SET = ROOT / "sample_images" / "pneunet_calibration"
@@ -126,8 +126,8 @@ def test_bad_input_and_usage(tmp_path, args, code, message):
 
 
 def test_a_failed_solve_exits_3_and_keeps_its_logs(tmp_path, monkeypatch):
-    from pipeline.calibrate import stage
-    from pipeline.errors import ConvergenceError
+    from msc.pipeline.calibrate import stage
+    from msc.pipeline.errors import ConvergenceError
 
     def diverge(*args, **kwargs):
         raise ConvergenceError("the static Newton did not converge at load factor 0.5")

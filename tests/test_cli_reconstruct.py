@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cli.main import app
-from pipeline.ancf import Mesh, position_at
-from pipeline.artifacts import PointCloud
-from pipeline.shapes_io import read_frame_columns, read_shapes, write_points_csv, write_points_json
+from msc.cli.main import app
+from msc.pipeline.ancf import Mesh, position_at
+from msc.pipeline.artifacts import PointCloud
+from msc.pipeline.shapes_io import read_frame_columns, read_shapes, write_points_csv, write_points_json
 
 runner = CliRunner(env={"COLUMNS": "200", "TYPER_USE_RICH": "0"})
 L, H = 0.5, 0.2
@@ -99,7 +99,7 @@ def test_bad_input_exit_codes_and_messages(tmp_path, case):
 def test_photo_folder_without_imaging_stage_is_a_clear_error(tmp_path, monkeypatch):
     folder = tmp_path / "imgs"
     folder.mkdir()
-    monkeypatch.setitem(sys.modules, "pipeline.extract", None)  # as if the imaging stage were absent
+    monkeypatch.setitem(sys.modules, "msc.pipeline.extract", None)  # as if the imaging stage were absent
     out = tmp_path / "shapes.json"
     result = run(folder, "--scale", 2000, "--out", out)
     assert_clean_error(result, 1, folder, out)
@@ -154,10 +154,10 @@ def test_photo_folder_calls_the_imaging_stage(tmp_path, monkeypatch):
         calls["frames"] = frames
         return [out_dir / "a.png"]
 
-    fake = types.ModuleType("pipeline.extract")
+    fake = types.ModuleType("msc.pipeline.extract")
     fake.ExtractionError, fake.ExtractOptions, fake.extract_folder, fake.write_overlays = (
         ExtractionError, ExtractOptions, extract_folder, write_overlays)
-    monkeypatch.setitem(sys.modules, "pipeline.extract", fake)
+    monkeypatch.setitem(sys.modules, "msc.pipeline.extract", fake)
     folder = tmp_path / "imgs"
     folder.mkdir()
     out = tmp_path / "shapes.json"

@@ -15,8 +15,8 @@ import yaml
 from scipy import signal
 from typer.testing import CliRunner
 
-from cli.main import app
-from pipeline import export as ex
+from msc.cli.main import app
+from msc.pipeline import export as ex
 
 runner = CliRunner(env={"COLUMNS": "300"})
 P_MAX = 3.0e5

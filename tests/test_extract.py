@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.extract import ExtractionError, ExtractOptions, extract_folder, read_image, write_image, write_overlays
-from pipeline.reconstruct import reconstruct
+from msc.pipeline.extract import ExtractionError, ExtractOptions, extract_folder, read_image, write_image, write_overlays
+from msc.pipeline.reconstruct import reconstruct
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_images"
 
@@ -219,7 +219,7 @@ def test_no_times_means_frame_index(tmp_path):
 def test_cli_photos_to_shapes(tmp_path):
     from typer.testing import CliRunner
 
-    from cli.main import app
+    from msc.cli.main import app
 
     runner = CliRunner()
     out = tmp_path / "shapes.json"

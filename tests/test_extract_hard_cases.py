@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cli.main import app
-from pipeline.extract import ExtractionError, ExtractOptions, extract_folder
-from pipeline.reconstruct import check_shapes, reconstruct
-from pipeline.shapes_io import read_frame_columns
+from msc.cli.main import app
+from msc.pipeline.extract import ExtractionError, ExtractOptions, extract_folder
+from msc.pipeline.reconstruct import check_shapes, reconstruct
+from msc.pipeline.shapes_io import read_frame_columns
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_images"
 HARD = SAMPLES / "hard_cases"

@@ -16,14 +16,14 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.extract import ExtractionError, ExtractOptions, extract_folder, list_frames, write_image
-from pipeline.extract import clamp, segment
-from pipeline.extract.centreline import EdgeImages, _line_normal, find_centreline
-from pipeline.extract.geometry import arc_length, root_tangent, smoothed_length
-from pipeline.extract.material import body_coverage, sample_body
-from pipeline.extract.options import Params
-from pipeline.extract.profiles import pleat_side, pleat_thickness
-from pipeline.extract.scale import rest_sagitta
+from msc.pipeline.extract import ExtractionError, ExtractOptions, extract_folder, list_frames, write_image
+from msc.pipeline.extract import clamp, segment
+from msc.pipeline.extract.centreline import EdgeImages, _line_normal, find_centreline
+from msc.pipeline.extract.geometry import arc_length, root_tangent, smoothed_length
+from msc.pipeline.extract.material import body_coverage, sample_body
+from msc.pipeline.extract.options import Params
+from msc.pipeline.extract.profiles import pleat_side, pleat_thickness
+from msc.pipeline.extract.scale import rest_sagitta
 
 ROOT = Path(__file__).resolve().parents[1]
 SUPERSAMPLE = 8

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.extract import ExtractionError, ExtractOptions, aruco_scale, extract_folder
-from pipeline.reconstruct import reconstruct
+from msc.pipeline.extract import ExtractionError, ExtractOptions, aruco_scale, extract_folder
+from msc.pipeline.reconstruct import reconstruct
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_images"
 FRAMES = (0, 2, 5)  # t = 0, 4, 10 ms: rest, half-way, the quarter circle
@@ -139,7 +139,7 @@ def test_color_range_dark_body_beside_the_dark_clamp(tmp_path):
 def test_cli_marker_size_and_missing_scale(aruco_set, tmp_path):
     from typer.testing import CliRunner
 
-    from cli.main import app
+    from msc.cli.main import app
 
     runner = CliRunner()
     out = tmp_path / "shapes.json"

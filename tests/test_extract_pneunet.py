@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.extract import ExtractOptions, extract_folder
-from pipeline.reconstruct import reconstruct
+from msc.pipeline.extract import ExtractOptions, extract_folder
+from msc.pipeline.reconstruct import reconstruct
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_images"
 SETS = ("pneunet_static", "pneunet_dynamic", "pneunet_two_groups")
@@ -100,8 +100,8 @@ def test_shapes_file_records_down(tmp_path):
     "gravity_direction", and read_shapes returns it."""
     from typer.testing import CliRunner
 
-    from cli.main import app
-    from pipeline.shapes_io import read_shapes
+    from msc.cli.main import app
+    from msc.pipeline.shapes_io import read_shapes
 
     out = tmp_path / "shapes.json"
     result = CliRunner().invoke(app, ["reconstruct", str(SAMPLES / "pneunet_dynamic"), "--length", "0.112",

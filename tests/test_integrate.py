@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from oracle_integrators import integrate_python
-from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, elastic_forces, node_dofs, pinned_dofs
-from pipeline.ancf.compiled import element_tangents, element_tangents_batch
-from pipeline.ancf.forces import _vectors, element_damping_matrix, element_damping_stiffness, element_elastic_tangent
-from pipeline.errors import ConvergenceError
-from pipeline.integrate import GeneralizedAlpha, Loads, equilibrium_sensitivity, integrate, interpolate_rows, solve_static
-from pipeline.pressure import build_layout
+from msc.pipeline.ancf import Material, Mesh, build_model, clamped_dofs, elastic_forces, node_dofs, pinned_dofs
+from msc.pipeline.ancf.compiled import element_tangents, element_tangents_batch
+from msc.pipeline.ancf.forces import _vectors, element_damping_matrix, element_damping_stiffness, element_elastic_tangent
+from msc.pipeline.errors import ConvergenceError
+from msc.pipeline.integrate import GeneralizedAlpha, Loads, equilibrium_sensitivity, integrate, interpolate_rows, solve_static
+from msc.pipeline.pressure import build_layout
 
 ACTUATOR = Mesh.straight(8, 0.112, 0.015, 0.015)
 MATERIAL = Material(viscosity_pa_s=1000.0)
@@ -116,7 +116,7 @@ def test_rho_inf_one_keeps_linear_energy_and_zero_damps_stiff_modes():
     """A small undamped vibration that excites the stiff axial and thickness modes too: rho_inf = 1
     keeps the energy within 3e-5 (measured 1.6e-5 at dt = 0.1 ms), rho_inf = 0.8 loses 2.7 % and
     rho_inf = 0 about 98 % over 20 ms: the scheme's numerical damping grows as rho_inf falls."""
-    from pipeline.ancf import kinetic_energy, potential_energy
+    from msc.pipeline.ancf import kinetic_energy, potential_energy
 
     mesh = ACTUATOR
     model = build_model(mesh, Material(viscosity_pa_s=0.0), gravity_m_s2=(0.0, 0.0))

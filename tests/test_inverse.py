@@ -3,17 +3,17 @@
 import numpy as np
 import pytest
 
-from pipeline.ancf import (
+from msc.pipeline.ancf import (
     Material, Mesh, build_model, clamped_dofs, damping_forces, elastic_forces, point_force,
 )
-from pipeline.integrate import solve_static
-from pipeline.dynamics import (
+from msc.pipeline.integrate import solve_static
+from msc.pipeline.dynamics import (
     InverseOptions, applied_forces_batch, constraint_violations, forward_check, generalized_free_forces,
     integrate_reduced, inverse_dynamics,
 )
-from pipeline.plan import parse_plan
-from pipeline.artifacts import Constraints
-from pipeline.trajectory import build_constraints, build_mesh, support_dofs_of
+from msc.pipeline.plan import parse_plan
+from msc.pipeline.artifacts import Constraints
+from msc.pipeline.trajectory import build_constraints, build_mesh, support_dofs_of
 
 MESH = Mesh.straight(4, 0.5, 0.2, 0.015)
 
@@ -187,7 +187,7 @@ def test_compiled_step_loop_satisfies_the_free_equations_at_the_steps():
     sol = integrate_reduced(model, cons, sup, 0.01, InverseOptions(time_step_s=2e-4))
     free = np.setdiff1d(np.arange(model.n_dof), np.r_[cons.dofs, sup])
     mesh = model.mesh
-    from pipeline.ancf.forces import assemble_vector, element_damping_forces, element_elastic_forces, _vectors
+    from msc.pipeline.ancf.forces import assemble_vector, element_damping_forces, element_elastic_forces, _vectors
 
     e, ed = _vectors(mesh, sol.q), _vectors(mesh, sol.qdot)
     Q = assemble_vector(mesh, element_elastic_forces(model, e) + element_damping_forces(model, e, ed)) + model.gravity_force
@@ -196,7 +196,7 @@ def test_compiled_step_loop_satisfies_the_free_equations_at_the_steps():
 
 
 def test_step_loop_reports_non_convergence_with_the_time():
-    from pipeline.errors import ConvergenceError
+    from msc.pipeline.errors import ConvergenceError
 
     model, cons, sup = _setup(PARTIAL.replace("PROFILE", "paper_quadratic"))
     with pytest.raises(ConvergenceError, match=r"t = 0\.0005 s did not converge in 1 Newton"):
@@ -207,7 +207,7 @@ def test_step_loop_reports_non_convergence_with_the_time():
 def test_band_lu_matches_a_dense_solve_with_pivoting(n, kl, ku):
     """The compiled banded LU (LAPACK gbtf2/gbtrs layout) against numpy's dense solve, on random band
     matrices whose first pivot is tiny (so rows must be interchanged)."""
-    from pipeline.integrate.linalg import band_from_dense, band_lu_factor, band_lu_solve
+    from msc.pipeline.integrate.linalg import band_from_dense, band_lu_factor, band_lu_solve
 
     rng = np.random.default_rng(3)
     i, j = np.indices((n, n))
@@ -223,7 +223,7 @@ def test_band_lu_matches_a_dense_solve_with_pivoting(n, kl, ku):
 
 
 def test_band_lu_reports_a_singular_matrix():
-    from pipeline.integrate.linalg import band_from_dense, band_lu_factor
+    from msc.pipeline.integrate.linalg import band_from_dense, band_lu_factor
 
     A = np.diag([1.0, 0.0, 2.0])
     assert band_lu_factor(band_from_dense(A, 1, 1), 1, 1, np.zeros(3, dtype=np.int64)) == 2
@@ -232,8 +232,8 @@ def test_band_lu_reports_a_singular_matrix():
 def test_hermite_resampling_is_exact_for_quintics_and_matches_the_reference():
     """Quintic Hermite reproduces any quintic (value, first and second derivative) exactly; the compiled
     pass equals the array reference hermite5; on-grid samples copy the grid rows."""
-    from pipeline.integrate import tables as compiled
-    from pipeline.integrate.tables import hermite5 as _hermite5
+    from msc.pipeline.integrate import tables as compiled
+    from msc.pipeline.integrate.tables import hermite5 as _hermite5
 
     rng = np.random.default_rng(7)
     t = np.linspace(0.0, 0.01, 11)
@@ -267,8 +267,8 @@ def test_hermite_resampling_is_exact_for_quintics_and_matches_the_reference():
 
 def test_compiled_column_helpers_match_numpy():
     """The in-place helpers of the inverse solve's last stage against plain numpy."""
-    from pipeline.ancf import compiled
-    from pipeline.integrate.tables import max_abs_column_difference
+    from msc.pipeline.ancf import compiled
+    from msc.pipeline.integrate.tables import max_abs_column_difference
 
     rng = np.random.default_rng(11)
     model = build_model(MESH, Material())

@@ -35,6 +35,22 @@ def module_name(path: Path) -> str:
     return ".".join(parts)
 
 
+def _unprefixed(name: str) -> str:
+    """msc.pipeline.x -> pipeline.x (the installed name -> the folder's); a bare `pipeline` or `cli` (the
+    folders' own names, which other distributions use too) is kept as is and refused by a test below."""
+    return name[len("msc."):] if name.startswith(("msc.pipeline", "msc.cli")) else name
+
+
+def bare_imports_of(path: Path) -> set[str]:
+    """Absolute imports of the top-level names `pipeline` or `cli` (without `msc.`) in a file."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+            [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
+        found.update(n for n in names if n.split(".")[0] in ("pipeline", "cli"))
+    return found
+
+
 def imports_of(path: Path) -> set[str]:
     """Absolute names of every module an import statement in the file names (relative ones resolved;
     `from X import y` counts X and X.y, since y may be a submodule)."""
@@ -44,14 +60,14 @@ def imports_of(path: Path) -> set[str]:
     found: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            found.update(alias.name for alias in node.names)
+            found.update(_unprefixed(alias.name) for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")
                 base = base[: len(base) - (node.level - 1)]
                 target = ".".join(base + ([node.module] if node.module else []))
             else:
-                target = node.module or ""
+                target = _unprefixed(node.module or "")
             found.add(target)
             found.update(f"{target}.{alias.name}" for alias in node.names)
     return found
@@ -106,6 +122,16 @@ def test_the_base_modules_import_only_the_base():
     for name in ("pipeline.artifacts", "pipeline.errors", "pipeline.atomic", "pipeline.record"):
         bad = internal(MODULES[name]) - BASE
         assert not bad, f"{name} imports {sorted(bad)}"
+
+
+@pytest.mark.parametrize("folder", ["pipeline", "cli", "tests", "benchmarks", "examples", "sample_images"])
+def test_everything_imports_msc_by_its_installed_name(folder):
+    """The distribution installs one import package, `msc` (msc.pipeline, msc.cli: pyproject's package-dir
+    mapping), so that it cannot collide with another package named `pipeline` or `cli`; an absolute
+    import of the bare folder name would work only from a checkout."""
+    bare = {str(p.relative_to(ROOT)): sorted(b) for p in sorted((ROOT / folder).rglob("*.py"))
+            if ".venv" not in p.parts and (b := bare_imports_of(p))}
+    assert not bare, f"import these as msc.pipeline / msc.cli: {bare}"
 
 
 def test_the_pipeline_never_imports_the_cli():

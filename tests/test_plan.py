@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.plan import PlanError, load_plan, parse_plan
-from pipeline.trajectory import build_constraints, build_mesh, support_dofs_of
+from msc.pipeline.plan import PlanError, load_plan, parse_plan
+from msc.pipeline.trajectory import build_constraints, build_mesh, support_dofs_of
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "paper"
 
@@ -105,7 +105,10 @@ def test_relative_paths_resolve_against_the_plan_folder(tmp_path):
      "every node (1..9) is clamped"),
     ("width_m: 0.015", "width_m: 0.015\nconstraints: {nodes: [1], quantities: all}", "constraints",
      "the constraints prescribe nothing"),
-    ("duration_s: 0.01", "duration_s: 100", "output.sample_interval_s", "needs about"),
+    ("width_m: 0.015\nmotion:\n  duration_s: 0.01", "width_m: 0.015\n  elements: 1000\nmotion:\n  duration_s: 1",
+     "output.sample_interval_s", "needs about"),
+    ("radius_m: 0.25}", "radius_m: 0.25}\noutput: {sample_interval_s: 1.0e-9}", "output.sample_interval_s",
+     "has 1e+07 output samples (at most 1e+06); use output.sample_interval_s of at least 1e-08 s"),
     ("radius_m: 0.25}", "radius_m: 0.25}\npressure: {mode: shared, min_pa: 5.0e5, max_pa: 1.0e5, chambers: "
      "[{x1_start_m: 0.1, x1_end_m: 0.2, offset_m: 0.05, height_m: 0.05}]}", "pressure.min_pa", "is above max_pa"),
 ])

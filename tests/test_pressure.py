@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
 
-from pipeline.ancf import Mesh, point_force, position_at
-from pipeline.ancf.shapes import gauss_legendre, shape_functions, shape_gradients, shape_matrix
-from pipeline.pressure import (
+from msc.pipeline.ancf import Mesh, point_force, position_at
+from msc.pipeline.ancf.shapes import gauss_legendre, shape_functions, shape_gradients, shape_matrix
+from msc.pipeline.pressure import (
     bounded_pressures,
     chamber_matrix,
     face_patch_matrix,

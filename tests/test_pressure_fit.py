@@ -10,13 +10,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, node_dofs
-from pipeline.integrate import Loads, integrate, solve_static
-from pipeline.integrate.static import stress_free_reference
-from pipeline.plan import parse_plan
-from pipeline.pressure import build_layout
-from pipeline.pressure.fit import _basis, _knots, dynamic_fit, quasi_static_fit, residual_map
-from pipeline.run import run_plan
+from msc.pipeline.ancf import Material, Mesh, build_model, clamped_dofs, node_dofs
+from msc.pipeline.integrate import Loads, integrate, solve_static
+from msc.pipeline.integrate.static import stress_free_reference
+from msc.pipeline.plan import parse_plan
+from msc.pipeline.pressure import build_layout
+from msc.pipeline.pressure.fit import _basis, _knots, dynamic_fit, quasi_static_fit, residual_map
+from msc.pipeline.run import run_plan
 
 L, H, W = 0.112, 0.0153, 0.015
 MATERIAL = Material(viscosity_pa_s=1000.0)
@@ -155,7 +155,7 @@ def test_the_run_unsags_the_rest_photo_and_recovers_static_pressures(tmp_path, s
 
 @pytest.mark.parametrize("duration, expected", [("", [0.0, 1.0, 2.0]), (", duration_s: 0.5", [0.0, 0.25, 0.5])])
 def test_keyframes_take_the_photos_times_scaled_to_the_duration(tmp_path, static_shapes, duration, expected):
-    from pipeline.trajectory import build_constraints, build_mesh
+    from msc.pipeline.trajectory import build_constraints, build_mesh
 
     _shapes_file(tmp_path, [10.0, 11.0, 12.0], static_shapes[1])  # photo clocks need not start at 0
     plan = parse_plan(SAMPLE_PLAN.format(extra="", duration=duration), tmp_path / "plan.yaml")
@@ -166,7 +166,7 @@ def test_keyframes_take_the_photos_times_scaled_to_the_duration(tmp_path, static
 
 
 def test_photos_out_of_time_order_are_refused(tmp_path, static_shapes):
-    from pipeline.trajectory import build_constraints, build_mesh
+    from msc.pipeline.trajectory import build_constraints, build_mesh
 
     _shapes_file(tmp_path, [0.0, 2.0, 1.0], static_shapes[1])
     plan = parse_plan(SAMPLE_PLAN.format(extra="", duration=""), tmp_path / "plan.yaml")
@@ -175,7 +175,7 @@ def test_photos_out_of_time_order_are_refused(tmp_path, static_shapes):
 
 
 def test_method_fit_needs_keyframes_and_chambers():
-    from pipeline.plan import PlanError
+    from msc.pipeline.plan import PlanError
 
     base = SAMPLE_PLAN.format(extra="", duration="").replace("reference: {shapes: shapes.json, frame: 0}\n", "")
     quarter = base.replace("motion: {keyframes: {shapes: shapes.json}}",

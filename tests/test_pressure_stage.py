@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from oracle_integrators import integrate_python
-from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, damping_forces, elastic_forces
+from msc.pipeline.ancf import Material, Mesh, build_model, clamped_dofs, damping_forces, elastic_forces
 from types import SimpleNamespace as _NS
-from pipeline.artifacts import ActuationForces
-from pipeline.pressure import build_layout, pressure_stage, write_pressure_outputs
-from pipeline.record import MemoryRecorder
+from msc.pipeline.artifacts import ActuationForces
+from msc.pipeline.pressure import build_layout, pressure_stage, write_pressure_outputs
+from msc.pipeline.record import MemoryRecorder
 
 
 def section(chambers=(), points=(), mode="shared", **kw):
@@ -193,8 +193,8 @@ def test_paper_example_1_through_the_run(tmp_path):
     yaml = pytest.importorskip("yaml")
     from pathlib import Path
 
-    from pipeline.plan import load_plan
-    from pipeline.run import run_plan
+    from msc.pipeline.plan import load_plan
+    from msc.pipeline.run import run_plan
 
     root = Path(__file__).resolve().parents[1]
     plan = yaml.safe_load((root / "examples/paper/example1.yaml").read_text())

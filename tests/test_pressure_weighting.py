@@ -6,11 +6,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, elastic_forces, elastic_tangent, point_force
-from pipeline.integrate import solve_static
-from pipeline.artifacts import ActuationForces
-from pipeline.ancf import free_dofs
-from pipeline.pressure import build_layout, compliance_weighting, pressure_stage
+from msc.pipeline.ancf import Material, Mesh, build_model, clamped_dofs, elastic_forces, elastic_tangent, point_force
+from msc.pipeline.integrate import solve_static
+from msc.pipeline.artifacts import ActuationForces
+from msc.pipeline.ancf import free_dofs
+from msc.pipeline.pressure import build_layout, compliance_weighting, pressure_stage
 
 L, H, W = 0.112, 0.015, 0.015
 MESH = Mesh.straight(8, L, H, W)

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from pipeline.ancf import Material, Mesh, assemble_matrix, build_model, position_at
-from pipeline.ancf.shapes import gauss_legendre, shape_functions
-from pipeline.artifacts import NodalFrames, PointCloud
-from pipeline.reconstruct import (BodyMesh, ReconstructionError, check_shapes, element_mass_matrix, evaluate_field,
+from msc.pipeline.ancf import Material, Mesh, assemble_matrix, build_model, position_at
+from msc.pipeline.ancf.shapes import gauss_legendre, shape_functions
+from msc.pipeline.artifacts import NodalFrames, PointCloud
+from msc.pipeline.reconstruct import (BodyMesh, ReconstructionError, check_shapes, element_mass_matrix, evaluate_field,
                                   exact_mass_rule, reconstruct)
-from pipeline.record import MemoryRecorder
+from msc.pipeline.record import MemoryRecorder
 
 L, H, W = 0.5, 0.2, 0.015
 

@@ -18,11 +18,11 @@ import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from pipeline.record import NULL_RECORDER, FanoutRecorder, MemoryRecorder, Recorder
-from pipeline.record_files import open_recorders
-from pipeline.record_mcap import McapRecorder
-from pipeline.record_rerun import RerunRecorder
-from pipeline.replay import read_run, records, stages
+from msc.pipeline.record import NULL_RECORDER, FanoutRecorder, MemoryRecorder, Recorder
+from msc.pipeline.record_files import open_recorders
+from msc.pipeline.record_mcap import McapRecorder
+from msc.pipeline.record_rerun import RerunRecorder
+from msc.pipeline.replay import read_run, records, stages
 
 rr.set_strict_mode(True)  # bad data raises instead of a silently dropped row
 os.environ.pop("RERUN", None)  # RERUN=off would make save() a silent no-op
@@ -211,7 +211,7 @@ def test_open_recorders_switches(tmp_path):
 KILLED_RUN = textwrap.dedent(
     """
     import sys, time, numpy as np
-    from pipeline.record_files import open_recorders
+    from msc.pipeline.record_files import open_recorders
     from pathlib import Path
     with open_recorders(Path(sys.argv[1]), rrd=False) as rec:
         t = np.arange(3000) * 1e-3

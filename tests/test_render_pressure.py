@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline.ancf import Material, Mesh, build_model, clamped_dofs, elastic_forces, position_at
-from pipeline.integrate import Loads, integrate, solve_static
-from pipeline.pressure import build_layout
+from msc.pipeline.ancf import Material, Mesh, build_model, clamped_dofs, elastic_forces, position_at
+from msc.pipeline.integrate import Loads, integrate, solve_static
+from msc.pipeline.pressure import build_layout
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_images"
 SETS = ("pneunet_dynamic", "pneunet_two_groups", "pneunet_static", "pneunet_ramp", "pneunet_calibration")

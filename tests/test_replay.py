@@ -14,8 +14,8 @@ import pytest
 from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
-from cli.main import app
-from pipeline.record_files import open_recorders
+from msc.cli.main import app
+from msc.pipeline.record_files import open_recorders
 
 os.environ.pop("RERUN", None)
 ENV = {"COLUMNS": "300", "TERM": "dumb"}

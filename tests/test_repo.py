@@ -29,8 +29,8 @@ def test_main_command_script_exists():
 def test_version_and_help():
     from typer.testing import CliRunner
 
-    from cli.main import app
-    from pipeline import __version__
+    from msc.cli.main import app
+    from msc.pipeline import __version__
 
     runner = CliRunner()
     result = runner.invoke(app, ["--version"])

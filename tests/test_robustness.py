@@ -112,8 +112,8 @@ def test_interrupted_figures_leave_no_temporary_file(tmp_path):
     """A stop signal while figures are written: every temporary file goes with the figure writer."""
     from matplotlib.figure import Figure
 
-    from pipeline.errors import Interrupted
-    from pipeline.figures import FigureWriter
+    from msc.pipeline.errors import Interrupted
+    from msc.pipeline.figures import FigureWriter
 
     with pytest.raises(Interrupted):
         with FigureWriter(tmp_path, "png") as writer:
@@ -340,11 +340,11 @@ def test_an_internal_error_names_its_traceback_file(ws, tmp_path):
     script = textwrap.dedent(f"""
         import sys
         sys.argv = ["msc", "control", {str(ws.plans["example2"] / "plan.yaml")!r}, "--out", {str(tmp_path / "run")!r}]
-        import pipeline.run
+        import msc.pipeline.run
         def boom(*a, **k):
             raise KeyError("oops")
-        pipeline.run.run_plan = boom
-        from cli.main import run
+        msc.pipeline.run.run_plan = boom
+        from msc.cli.main import run
         run()
     """)
     p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, env=workspace.ENV)
@@ -365,7 +365,7 @@ def test_a_signal_while_msc_starts_is_exit_128_plus_n_without_traceback():
     script = textwrap.dedent("""
         import os, signal, sys
         sys.argv = ["msc", "--version"]
-        import cli.main  # the console script's import: installs the handlers of the start
+        import msc.cli.main  # the console script's import: installs the handlers of the start
         os.kill(os.getpid(), signal.SIGINT)
         import time; time.sleep(5)
     """)
@@ -380,13 +380,13 @@ def test_a_signal_inside_a_callback_from_c_is_not_lost():
     script = textwrap.dedent("""
         import ctypes, os, sys, time
         sys.argv = ["msc"]
-        import cli.main
-        cli.main._stop_on_signals()
+        import msc.cli.main
+        msc.cli.main._stop_on_signals()
         ns = {}
         source = "def notify():\\n    import os, signal, time\\n    os.kill(os.getpid(), signal.SIGINT)\\n    time.sleep(0.05)\\n"
         exec(compile(source, os.path.join(os.sep, "site", "llvmlite", "binding.py"), "exec"), ns)
         callback = ctypes.CFUNCTYPE(None)(ns["notify"])
-        from pipeline.errors import Interrupted
+        from msc.pipeline.errors import Interrupted
         try:
             callback()
             time.sleep(2)

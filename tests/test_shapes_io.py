@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.artifacts import NodalFrames, PointCloud
-from pipeline.shapes_io import (InputFileError, read_frame_columns, read_points, read_shapes, write_points_csv,
+from msc.pipeline.artifacts import NodalFrames, PointCloud
+from msc.pipeline.shapes_io import (InputFileError, read_frame_columns, read_points, read_shapes, write_points_csv,
                                 write_points_json, write_shapes)
 
 
@@ -180,8 +180,8 @@ def test_npz_with_non_numeric_or_bad_dimensions_names_the_array(tmp_path):
 def test_shapes_file_with_a_non_string_method_names_the_field(tmp_path):
     import json
 
-    from pipeline.artifacts import NodalFrames
-    from pipeline.shapes_io import write_shapes
+    from msc.pipeline.artifacts import NodalFrames
+    from msc.pipeline.shapes_io import write_shapes
 
     path = write_shapes(tmp_path / "s.json", NodalFrames([0.0], np.zeros((1, 12)), 1, 0.5, 0.2))
     doc = json.loads(path.read_text())
@@ -194,7 +194,7 @@ def test_shapes_file_with_a_non_string_method_names_the_field(tmp_path):
 def test_atomic_writes_keep_the_usual_file_mode(tmp_path):
     import os
 
-    from pipeline.shapes_io import atomic_write_text
+    from msc.pipeline.shapes_io import atomic_write_text
 
     mask = os.umask(0o022)
     try:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from pipeline.atomic import MANIFEST, StagedRun
+from msc.pipeline.atomic import MANIFEST, StagedRun
 
 
 def _run(out, files: dict, folders: dict | None = None):

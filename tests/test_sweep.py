@@ -17,15 +17,15 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-import cli.main  # noqa: F401  (the app; cli.sweep registers its command on it)
-import cli.sweep  # noqa: F401
-from cli.main import app
-from pipeline.artifacts import PointCloud
-from pipeline.plan import parse_plan
-from pipeline.run import run_plan
-from pipeline.sweep import SweepError, design_rows, parse_sweep, prepare, read_results
-from pipeline.sweep.noise import perturb_cloud, smooth_field
-from pipeline.sweep.results import ResultsWriter, compact, part_files, results_schema
+import msc.cli.main  # noqa: F401  (the app; cli.sweep registers its command on it)
+import msc.cli.sweep  # noqa: F401
+from msc.cli.main import app
+from msc.pipeline.artifacts import PointCloud
+from msc.pipeline.plan import parse_plan
+from msc.pipeline.run import run_plan
+from msc.pipeline.sweep import SweepError, design_rows, parse_sweep, prepare, read_results
+from msc.pipeline.sweep.noise import perturb_cloud, smooth_field
+from msc.pipeline.sweep.results import ResultsWriter, compact, part_files, results_schema
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "paper"
@@ -216,7 +216,7 @@ def test_results_survive_a_torn_write_and_keep_the_last_row_of_a_run(tmp_path):
 # --- the engine on a 2-worker LocalCluster ----------------------------------------------------------------
 @pytest.fixture(scope="module")
 def client():
-    from pipeline.sweep.engine import EngineOptions, connect
+    from msc.pipeline.sweep.engine import EngineOptions, connect
 
     c, cluster = connect(EngineOptions(workers=2))  # the LocalCluster msc sweep makes, shared by the tests
     yield c
@@ -235,7 +235,7 @@ def one_by_one(plan_path: Path, factor: float) -> dict:
 
 
 def test_a_killed_worker_loses_no_row_and_rows_equal_single_runs(client, tmp_path):
-    from pipeline.sweep.engine import EngineOptions, run_sweep
+    from msc.pipeline.sweep.engine import EngineOptions, run_sweep
 
     plan = slow_plan(tmp_path)
     factors = [0.8, 0.85, 0.9, 0.95, 1.0, 1.05, 1.1, 1.15]
@@ -276,7 +276,7 @@ collect: {{summary: [max_pressure_pa, pressure_residual, max_tracking_error_m]}}
 
 
 def test_resume_after_an_interrupt_runs_only_the_missing_rows(client, tmp_path):
-    from pipeline.sweep.engine import EngineOptions, run_sweep
+    from msc.pipeline.sweep.engine import EngineOptions, run_sweep
 
     sweep = parse_sweep(sweep_text(PAPER / "example2.yaml", """
 parameters:
@@ -309,7 +309,7 @@ parameters:
 
 
 def test_a_failing_run_is_a_row_and_the_sweep_goes_on(client, tmp_path):
-    from pipeline.sweep.engine import EngineOptions, run_sweep
+    from msc.pipeline.sweep.engine import EngineOptions, run_sweep
 
     sweep = parse_sweep(sweep_text(PAPER / "example2.yaml", """
 parameters:
@@ -372,9 +372,9 @@ def test_uncertainty_mode_writes_the_band(tmp_path):
 
 
 def test_each_run_reconstructs_the_photos_with_its_own_noise(tmp_path):
-    from pipeline.reconstruct import reconstruct
-    from pipeline.sweep import load_sweep
-    from pipeline.sweep.task import PhotoSource, materialize, reconstruct_photos
+    from msc.pipeline.reconstruct import reconstruct
+    from msc.pipeline.sweep import load_sweep
+    from msc.pipeline.sweep.task import PhotoSource, materialize, reconstruct_photos
 
     cloud = straight_cloud(n_frames=2, n=3000)
     photos = PhotoSource(cloud, px_per_m=4000.0, elements=4, length_m=0.1, height_m=0.01, width_m=None,
@@ -403,8 +403,8 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_runs_the_rest(client, tmp_pat
     import sys
     import time
 
-    from pipeline.sweep import load_sweep
-    from pipeline.sweep.engine import EngineOptions, run_sweep
+    from msc.pipeline.sweep import load_sweep
+    from msc.pipeline.sweep.engine import EngineOptions, run_sweep
 
     plan = slow_plan(tmp_path)
     sweep = tmp_path / "sweep.yaml"
@@ -412,7 +412,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_runs_the_rest(client, tmp_pat
                      "    scale: true\n    range: {start: 0.8, stop: 1.2, num: 24}\n"
                      "collect: {summary: [max_pressure_pa]}\n", encoding="utf-8")
     out = tmp_path / "SWEEP"
-    command = [sys.executable, "-c", "import cli.main, cli.sweep; cli.main.run()", "sweep", str(sweep), "--out",
+    command = [sys.executable, "-c", "import msc.cli.main, msc.cli.sweep; msc.cli.main.run()", "sweep", str(sweep), "--out",
                str(out), "--workers", "2", "-q"]
     process = subprocess.Popen(command, cwd=ROOT, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + 60

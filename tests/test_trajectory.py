@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.plan import parse_plan
-from pipeline.trajectory import build_constraints, build_mesh, node_dofs, profile
+from msc.pipeline.plan import parse_plan
+from msc.pipeline.trajectory import build_constraints, build_mesh, node_dofs, profile
 
 BASE = """\
 body: {length_m: 0.5, height_m: 0.2, width_m: 0.015, elements: 8}
@@ -118,7 +118,7 @@ def test_polar_keyframes_turn_a_rigid_body_without_shortening_it(tmp_path):
 
 @pytest.mark.parametrize("content", ["[1, 2]", '{"frames": [1, 2], "n_elements": 1, "length_m": 1, "height_m": 1}'])
 def test_a_shapes_file_that_is_not_an_object_is_a_named_error(tmp_path, content):
-    from pipeline.trajectory import load_nodal_frames
+    from msc.pipeline.trajectory import load_nodal_frames
 
     path = tmp_path / "shapes.json"
     path.write_text(content)

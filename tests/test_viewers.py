@@ -25,10 +25,10 @@ from mcap.reader import make_reader
 from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
-from cli.main import app
-from pipeline.record_mcap import McapRecorder
-from pipeline.record_rerun import RerunRecorder
-from pipeline.replay import read_run, records, to_rrd
+from msc.cli.main import app
+from msc.pipeline.record_mcap import McapRecorder
+from msc.pipeline.record_rerun import RerunRecorder
+from msc.pipeline.replay import read_run, records, to_rrd
 
 rr.set_strict_mode(True)
 os.environ.pop("RERUN", None)
@@ -244,7 +244,7 @@ def test_summary_and_pressure_json_carry_the_run_provenance(control_run):
     """summary.json and pressure.json: schema, msc version, the logs' run id, plan hash; every key once."""
     import hashlib
 
-    from pipeline import __version__
+    from msc.pipeline import __version__
 
     summary = json.loads((control_run / "summary.json").read_text())
     pressure = json.loads((control_run / "pressure.json").read_text())

@@ -17,8 +17,8 @@ import pytest
 from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
-from cli.main import app
-from pipeline.replay import read_run, series_table, stages
+from msc.cli.main import app
+from msc.pipeline.replay import read_run, series_table, stages
 
 ROOT = Path(__file__).resolve().parents[1]
 MSC = str(Path(sys.executable).parent / "msc")
@@ -119,7 +119,7 @@ def test_killed_run_leaves_readable_log_and_no_half_written_schedule(demo_run, t
     """SIGKILL mid-forward (nothing can clean up): the run folder keeps its earlier outputs and gets no
     new one; the killed run's staging folder holds a readable, incomplete log, and the next run in the
     folder files it as failed-<time>-killed-<pid>/."""
-    from pipeline.atomic import StagedRun
+    from msc.pipeline.atomic import StagedRun
 
     run = tmp_path / "killed"
     run.mkdir()

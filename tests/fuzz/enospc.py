@@ -85,7 +85,7 @@ def main() -> None:
     limit, name = int(sys.argv[1]), sys.argv[2]
     install(limit, getattr(errno_module, name))
     sys.argv = ["msc", *sys.argv[3:]]
-    from cli.main import run
+    from msc.cli.main import run
 
     run()
 
