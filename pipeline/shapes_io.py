@@ -109,10 +109,9 @@ MAX_TIME_S = 1e5
 DIMENSION_RANGE_M = (1e-6, 100.0)
 
 
-#: Node positions farther than this from the origin, and gradient lengths outside this range, are not
-#: shapes of a body (lengths are at most 100 m; a gradient of length 0.01 or 100 is a 100-fold squeeze
-#: or stretch); frame times beyond MAX_TIME_S (s) neither.
-MAX_POSITION_M = 1e3
+#: Gradient lengths outside this range are not shapes of a body (a gradient of length 0.01 or 100 is a
+#: 100-fold squeeze or stretch); node positions beyond MAX_COORDINATE_M and frame times beyond
+#: MAX_TIME_S neither.
 GRADIENT_LENGTH_RANGE = (1e-2, 1e2)
 
 
@@ -137,9 +136,9 @@ def check_nodal_frames(frames: NodalFrames, source, advice: str = "re-run msc re
         raise InputError(f"{where}: frame {k}: the times must increase (got {t[k - 1]:g} s, then {t[k]:g} s)")
     nodes = q.reshape(len(q), -1, 6)
     far = np.abs(nodes[..., :2]).max(initial=0.0)
-    if far > MAX_POSITION_M:
+    if far > MAX_COORDINATE_M:
         raise InputError(f"{where}: a node lies {far:.3g} m from the origin; shapes are in m (at most "
-                         f"{MAX_POSITION_M:g} m): were they written in another unit?")
+                         f"{MAX_COORDINATE_M:g} m): were they written in another unit?")
     lo, hi = GRADIENT_LENGTH_RANGE
     chords = np.linalg.norm(np.diff(nodes[..., :2], axis=1), axis=-1) / (frames.length_m / frames.n_elements)
     bad = (chords < lo) | (chords > hi)
