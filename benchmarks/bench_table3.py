@@ -4,7 +4,8 @@ Paper (Intel Xeon E5-1650 0 @ 3.20 GHz, 10 ms simulated, 0.001 ms steps): Exampl
 partially constrained) 6, 8, 10 s and Example 2 (positions and gradients, fully constrained) 8, 11,
 14 s for 8, 10, 12 elements. Here: the same 10 ms at the same output resolution (10001 samples).
 The partially constrained integration uses generalized-alpha steps of 2e-5 s (quintic Hermite to
-the output samples); the forward check uses pipeline.ancf.integrate at 1e-4 s steps.
+the output samples); the forward check (msc.pipeline.integrate, compiled) takes the inverse's step, as
+examples/paper/*.yaml do, so that its tracking error is the integrators' agreement, not a step mismatch.
 
 Run: .venv/bin/python benchmarks/bench_table3.py [--quick]
 """
@@ -65,7 +66,7 @@ def main() -> None:
             model, cons, sup = setup(example, n_el)
             opts = InverseOptions(time_step_s=2e-5 if example == 1 else 1e-4)
             t_inv, act = best_of(lambda: inverse_dynamics(model, cons, sup, times, opts), repeat)
-            fopts = InverseOptions(time_step_s=1e-4)
+            fopts = opts  # the inverse's step (2e-5 s for Example 1, 1e-4 s for Example 2)
             t_fwd, rep = best_of(lambda: forward_check(model, act, sup, fopts), 1)
             paper = PAPER[example, n_el]
             print(f"{example:<9}{n_el:>9}{paper:>9.0f}{t_inv:>11.4f}{paper / t_inv:>9.0f}x{t_fwd:>11.3f}"

@@ -22,7 +22,7 @@ from msc.pipeline.extract.centreline import EdgeImages, _line_normal, find_centr
 from msc.pipeline.extract.geometry import arc_length, root_tangent, smoothed_length
 from msc.pipeline.extract.material import body_coverage, sample_body
 from msc.pipeline.extract.options import Params
-from msc.pipeline.extract.profiles import pleat_side, pleat_thickness
+from msc.pipeline.extract.profiles import pleat_side, pleat_thickness, quadratic_smooth
 from msc.pipeline.extract.scale import rest_sagitta
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -253,3 +253,16 @@ def test_bad_photos_raise_clear_errors_without_numpy_warnings(tmp_path):
             with pytest.raises(ExtractionError) as info:
                 extract_folder(folder, ExtractOptions(scale_px_per_m=1000.0))
         assert "frame_000.png" in str(info.value)
+
+
+@pytest.mark.parametrize("n, window", [(6, 5), (7, 7), (50, 5), (200, 31), (301, 101)])
+def test_quadratic_smoothing_is_scipys_savitzky_golay(n, window):
+    """The thickness smoother against scipy.signal.savgol_filter (order 2, mode "interp"), the reference
+    it replaces so that the extraction does not import scipy.signal (0.2 s)."""
+    from scipy.signal import savgol_filter
+
+    x = np.cumsum(np.random.default_rng(n).normal(size=n)) + 0.1 * np.arange(n) ** 2
+    expected = savgol_filter(x, window, 2, mode="interp")
+    assert np.allclose(quadratic_smooth(x, window), expected, rtol=0, atol=1e-10 * np.abs(expected).max())
+    parabola = 3.0 - 0.5 * np.arange(n) + 0.02 * np.arange(n) ** 2  # reproduced exactly, ends included
+    assert np.allclose(quadratic_smooth(parabola, window), parabola, rtol=0, atol=1e-9)

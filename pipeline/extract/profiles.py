@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
-from scipy.signal import savgol_filter
 
 from .geometry import (arc_length, first_exit, normals, resample, sample, sample_nearest_edge, to_full_resolution,
                        unit)
@@ -188,6 +187,23 @@ def edge_alignment(gradient: tuple[NDArray, NDArray], points: NDArray, nrm: NDAr
     return np.abs(np.einsum("ij,ij->i", unit(g), nrm))
 
 
+def quadratic_smooth(x: NDArray, window: int) -> NDArray:
+    """Savitzky-Golay smoothing of order 2 over an odd ``window`` (scipy.signal.savgol_filter(x, window, 2,
+    mode="interp"), which tests/test_extract_internals.py checks it against): the value of the
+    least-squares parabola through each centred window, and the end windows' own parabolas for their
+    first and last window // 2 samples. Written here because importing scipy.signal takes 0.2 s."""
+    n, half = len(x), window // 2
+    design = np.vander(np.arange(-half, half + 1, dtype=float), 3, increasing=True)  # (window, 3)
+    centre = np.linalg.pinv(design)[0]  # weights of the fitted value at offset 0
+    out = np.empty(n)
+    out[half:n - half] = np.convolve(x, centre[::-1], mode="valid")
+    ends = np.arange(window, dtype=float)
+    for part, fill in ((slice(0, window), slice(0, half)), (slice(n - window, n), slice(window - half, window))):
+        fit = np.polyval(np.polyfit(ends, x[part], 2), ends)
+        out[part][fill] = fit[fill]
+    return out
+
+
 def smooth_profile(x: NDArray, window: int, margin: int, outlier: float) -> NDArray:
     """Fill gaps and smooth a thickness profile (local quadratic fits); the `margin` samples at each end
     face have no cross-section and are extrapolated from their neighbours. All NaN if nothing is valid."""
@@ -205,7 +221,7 @@ def smooth_profile(x: NDArray, window: int, margin: int, outlier: float) -> NDAr
     idx = np.flatnonzero(good)
     filled = np.interp(np.arange(n), idx, x[good])
     span = max(5, (window // 2) | 1)
-    smooth = savgol_filter(filled, min(span, (n - 1) | 1 if n % 2 == 0 else n), 2, mode="interp") if n > 5 else filled
+    smooth = quadratic_smooth(filled, min(span, (n - 1) | 1 if n % 2 == 0 else n)) if n > 5 else filled
     # linear extrapolation over the end margins, from the fitted profile next to them
     for lo, hi, sl in ((idx[0], min(idx[0] + span, n), slice(0, idx[0])), (max(idx[-1] - span, 0), idx[-1] + 1,
                                                                             slice(idx[-1] + 1, n))):
