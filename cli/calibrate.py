@@ -118,7 +118,7 @@ def calibrate_command(
             from msc.pipeline.record_files import open_recorders
 
             inputs = [source] if source.is_file() else sorted(x for x in source.iterdir() if x.is_file())
-            recorder_cm = open_recorders(staged.path, plan_path, inputs, name="calibrate")
+            recorder_cm = open_recorders(staged.path, plan_path, inputs, name="calibrate", relative_to=out)
             recorder = recorder_cm.__enter__()
         if table is not None:
             obs = read_table(table, channels, n_params)

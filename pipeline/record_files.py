@@ -70,13 +70,14 @@ def open_recorders(
     name: str = "run",
     layout: str = "run",
     info: dict[str, dict[str, str]] | None = None,
+    relative_to: Path | None = None,
 ) -> Iterator[Any]:
     """Yield one recorder that writes ``out_dir/<name>.rrd`` and ``out_dir/<name>.mcap`` (either can be off).
 
     The plan text, its sha256 and every input file's sha256 are stored first (MCAP metadata, and a
     static markdown document ``metadata/...`` in rerun); ``info`` is a ``provenance(...)`` made by the
     caller (so that summary.json names the same run id), else it is made here with paths relative to
-    ``out_dir``. ``layout`` picks the rerun blueprint (``run`` or ``reconstruct``). The recorder's
+    ``relative_to``: the folder the logs end up in (default ``out_dir``; a staged run's final folder). ``layout`` picks the rerun blueprint (``run`` or ``reconstruct``). The recorder's
     ``provenance`` attribute holds the records. Both files are flushed and closed on every way out,
     including exceptions and KeyboardInterrupt (then an error closing them, e.g. a full disk, gives way
     to the exception that ended the run); with both off, yields ``NULL_RECORDER``.
@@ -86,7 +87,7 @@ def open_recorders(
         yield NULL_RECORDER
         return
     if info is None:  # hashes first: a missing input fails early
-        info = provenance(plan_path, inputs, relative_to=out_dir)
+        info = provenance(plan_path, inputs, relative_to=out_dir if relative_to is None else relative_to)
     out_dir.mkdir(parents=True, exist_ok=True)
     fan = FanoutRecorder([])
     fan.provenance = info

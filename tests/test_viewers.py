@@ -118,6 +118,9 @@ def test_logs_name_inputs_relative_to_the_run(recon_run, control_run):
     inputs = read_run(recon_run / "shapes_reconstruct.mcap").metadata["msc.inputs"]
     for path in inputs:  # relative to the folder of the log, they name the photos that exist
         assert (recon_run / path).is_file(), path
+        # and not by the accident that ".." at / stays at /: no more ".." than the folder is deep
+        ups = len(Path(path).parts) - len(Path(path.replace("../", "")).parts)
+        assert ups <= len(recon_run.resolve().parts) - 1, path
 
 
 def test_photos_are_stamped_at_their_frame_times(tmp_path):
