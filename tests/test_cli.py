@@ -89,16 +89,20 @@ def test_quiet_and_verbose_on_every_command(command):
     assert "--quiet" in text and "-q" in text and "--verbose" in text and "-v" in text
 
 
-def test_help_is_fast():
-    """`msc --help` imports no pipeline (the commands import it lazily): under 0.3 s."""
-    best = min(_timed([MSC, "--help"]) for _ in range(3))
-    assert best < 0.3, best
-
-
-def _timed(cmd) -> float:
-    t0 = time.perf_counter()
-    subprocess.run(cmd, capture_output=True, timeout=60, env=ENV, check=True)
-    return time.perf_counter() - t0
+def test_help_imports_no_heavy_module():
+    """`msc --help` and `msc control --help` import no numerical or imaging library (the commands import
+    the pipeline lazily), which is what keeps them fast (0.14 s here: `farm-bench -- .venv/bin/msc
+    --help`; the speed is a benchmark figure, not a test)."""
+    script = ("import sys\n"
+              "from typer.testing import CliRunner\n"
+              "from msc.cli.main import app\n"
+              "for args in (['--help'], ['control', '--help'], ['reconstruct', '--help']):\n"
+              "    assert CliRunner().invoke(app, args).exit_code == 0, args\n"
+              "heavy = ('numba', 'scipy', 'cv2', 'rerun', 'matplotlib', 'mcap', 'dask', 'pyarrow')\n"
+              "print(sorted(m for m in heavy if m in sys.modules))\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, env=ENV)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]", done.stdout
 
 
 # --- progress ----------------------------------------------------------------------------------------
