@@ -675,6 +675,28 @@ def render_pneunet_ramp(folder: Path = HERE / "pneunet_ramp", seed: int = 20254)
         sample_interval_s=1e-3)
 
 
+#: Two independent lines at the demo's pace: the base line rises to 280 kPa in 0.6 s and holds, the tip line
+#: rises to 160 kPa from 0.2 s to 0.8 s and holds; photographed every 0.2 s until 1.2 s (both lines held for
+#: 0.4 s by then, the body nearly at rest). The two chamber groups bend the body differently (the tip line's
+#: moment acts on the outer half only), so the photos tell the two pressures apart.
+TWO_LINE_PEAKS_PA = (2.8e5, 1.6e5)
+TWO_LINE_PHOTO_TIMES_S = np.round(np.arange(7) * 0.2, 9)
+
+
+def render_pneunet_two_lines(folder: Path = HERE / "pneunet_two_lines", seed: int = 20256) -> dict:
+    base_peak, tip_peak = TWO_LINE_PEAKS_PA
+    t_end = float(TWO_LINE_PHOTO_TIMES_S[-1])
+    histories = [RiseThenLinear(0.0, 0.6, base_peak, t_end, base_peak), RiseThenLinear(0.2, 0.8, tip_peak, t_end, tip_peak)]
+    lines = ("base",) * 4 + ("tip",) * 4
+    mesh, _, layout, qs, _ = simulate_pneunet(histories, lines, times_s=TWO_LINE_PHOTO_TIMES_S)
+    return render_pressure_set(
+        folder, "PneuNet actuator with two supply lines (base: the 4 chambers nearest the clamp, tip: the other "
+        f"4) inflated from rest at the demo's pace: base to {base_peak / 1e3:g} kPa in 0.6 s, tip to "
+        f"{tip_peak / 1e3:g} kPa from 0.2 s to 0.8 s, both held; photographed every 0.2 s", mesh, layout,
+        TWO_LINE_PHOTO_TIMES_S, qs, seed, {n: h(TWO_LINE_PHOTO_TIMES_S) for n, h in zip(layout.channel_names, histories)},
+        dynamic_history_entry(histories, layout.channel_names, t_end), lines, sample_interval_s=1e-3)
+
+
 #: The calibration set: an actuator softer than the plan's guess (the paper's silicone, 1.2 MPa), photographed
 #: at rest after each pressure step, and the same states measured as a bending table with a protractor.
 CALIBRATION_MATERIAL = replace(PNEUNET_MATERIAL, youngs_modulus_pa=8.0e5)
@@ -712,7 +734,7 @@ def render_pneunet_calibration(folder: Path = HERE / "pneunet_calibration", seed
 
 def render_pressure() -> None:
     for render_set in (render_pneunet_dynamic, render_pneunet_two_groups, render_pneunet_static, render_pneunet_ramp,
-                       render_pneunet_calibration):
+                       render_pneunet_calibration, render_pneunet_two_lines):
         render_set()
 
 

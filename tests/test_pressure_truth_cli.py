@@ -87,3 +87,18 @@ def test_fast_motions_one_and_two_groups(results, name, interior):
     assert summary["keyframe_error_m"] < 0.003 * 0.112
     std = [max(f["pressure_std_pa"]) for f in summary["keyframe_fit"]]
     assert int(np.argmax(std)) == len(std) - 1
+
+
+def test_two_lines_at_the_demos_pace_are_told_apart_within_their_band(results):
+    """Two independent lines at the demo's pace (base to 280 kPa in 0.6 s, tip to 160 kPa from 0.2 to 0.8 s,
+    photos every 0.2 s): every photo's pressures within 2.5 % of the peak (measured 2.3 %, above the 1 % of a
+    single line: the two groups' bending is correlated, so photo noise moves pressure between them), and the
+    truth inside the fit's own 95 % band (2 standard deviations; measured at most 1.7) for both lines at
+    every photo; the body driven by the schedule within 0.3 % of L of the photos (measured 0.12 %)."""
+    summary, truth = results("pneunet_two_lines")
+    assert summary["pressure_method"] == "fit" and not summary["unreachable_keyframes"]
+    assert errors(summary, truth).max() < 0.025
+    for fit, true in zip(summary["keyframe_fit"], truth["frames"]):
+        miss = np.abs(np.subtract(fit["pressures_pa"], true["pressures_pa"]))
+        assert np.all(miss <= 2.0 * np.asarray(fit["pressure_std_pa"]) + 1.0), (fit["time_s"], miss, fit["pressure_std_pa"])
+    assert summary["keyframe_error_m"] < 0.003 * 0.112
