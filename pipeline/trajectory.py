@@ -23,7 +23,6 @@ minimum_jerk 10 tau^3 - 15 tau^4 + 6 tau^5 (rest to rest, zero end accelerations
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 

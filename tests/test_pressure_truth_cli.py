@@ -6,7 +6,6 @@ one at the photo times, and the body it drives with the true shapes."""
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np

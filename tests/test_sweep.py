@@ -17,9 +17,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-import msc.cli.main  # noqa: F401  (the app; cli.sweep registers its command on it)
-import msc.cli.sweep  # noqa: F401
-from msc.cli.main import app
+from msc.cli.main import app  # registers every command, sweep included
 from msc.pipeline.artifacts import PointCloud
 from msc.pipeline.plan import parse_plan
 from msc.pipeline.run import run_plan

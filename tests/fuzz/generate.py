@@ -432,7 +432,6 @@ def gen_shapes(ws: Workspace, index: int, rng: random.Random) -> Case:
     comp = rng.randrange(6)
     if op == 0:
         value = rng.choice(["NaN", "Infinity", "-Infinity"])
-        text = json.dumps(doc)
         frames[k]["nodes"][node][comp] = 12345.678
         raw = json.dumps(doc).replace("12345.678", value).encode()
         note = f"frames[{k}].nodes[{node}][{comp}] = {value}"
@@ -586,7 +585,7 @@ def gen_photos(ws: Workspace, index: int, rng: random.Random) -> Case:
     elif op == 5:
         files[f"in/photos/{name}"], note = _png(640, 480, rng.choice([0, 255])), f"{name} blank"
     elif op == 6:
-        k = rng.randrange(16, len(photo))
+        _ = rng.randrange(16, len(photo))  # unused, kept: the seeded cases of earlier campaigns stay the same
         data = bytearray(photo)
         for _ in range(rng.randint(1, 64)):
             data[rng.randrange(16, len(data))] = rng.randrange(256)

@@ -29,7 +29,7 @@ import numpy as np
 import yaml
 
 from .generate import Case
-from .workspace import ENV, MSC, ROOT
+from .workspace import ENV, MSC
 
 DOCUMENTED = {0, 1, 2, 3, 129, 130, 143}
 SIGNAL_CODES = {129, 130, 143}
