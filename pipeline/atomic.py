@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import BinaryIO
 
 
 def new_file_mode() -> int:
@@ -34,14 +35,21 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
         raise
 
 
-def write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write data to path atomically (flushed to disk before the rename)."""
+def write_with(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
+    """Atomically write what ``write(file)`` writes into a binary file (flushed to disk before the
+    rename): for outputs too large to build in memory first, written piece by piece, so that a stop
+    signal is handled between pieces and not after one call of many seconds."""
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
-            f.write(data)
+            write(f)
             f.flush()
             os.fsync(f.fileno())
     return Path(path)
+
+
+def write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write data to path atomically (flushed to disk before the rename)."""
+    return write_with(path, lambda f: f.write(data))
 
 
 def write_text(path: str | Path, text: str) -> Path:

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
+from .errors import Interrupted
 from .record import NULL_RECORDER, FanoutRecorder
 
 RRD_NAME = "run.rrd"
@@ -80,7 +81,9 @@ def open_recorders(
     ``relative_to``: the folder the logs end up in (default ``out_dir``; a staged run's final folder). ``layout`` picks the rerun blueprint (``run`` or ``reconstruct``). The recorder's
     ``provenance`` attribute holds the records. Both files are flushed and closed on every way out,
     including exceptions and KeyboardInterrupt (then an error closing them, e.g. a full disk, gives way
-    to the exception that ended the run); with both off, yields ``NULL_RECORDER``.
+    to the exception that ended the run); a run stopped by a signal (Interrupted) keeps its MCAP and
+    drops the .rrd it holds in memory (writing it could take seconds); with both off, yields
+    ``NULL_RECORDER``.
     """
     out_dir = Path(out_dir)
     if not (rrd or mcap):
@@ -107,7 +110,11 @@ def open_recorders(
         for record, data in info.items():
             fan.metadata(record, data)
         yield fan
-    except BaseException:
+    except BaseException as exc:
+        if isinstance(exc, Interrupted):  # stop within 2 s: the in-memory .rrd is dropped, the MCAP kept
+            for backend in backends:
+                if hasattr(backend, "discard"):
+                    backend.discard()
         try:
             fan.close()
         except OSError:  # a full disk: the failed run's logs are lost with it, and its own error is the one to report

@@ -258,6 +258,14 @@ class RerunRecorder(_StageTimer):
     def flush(self) -> None:
         """Nothing to do: the recording is in memory until close()."""
 
+    def discard(self) -> None:
+        """Close without writing the .rrd (a run stopped by a signal must end within 2 s, and draining a
+        large recording takes seconds; its MCAP, written as it went, holds the same records)."""
+        if self.closed:
+            return
+        self.closed = True
+        self._rec.disconnect()
+
     def close(self) -> None:
         """Write the .rrd (atomically: a failed write leaves no partial file, and an earlier file stays);
         safe to call twice. Raises OSError when the file cannot be written (a full disk)."""

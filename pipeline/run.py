@@ -58,11 +58,23 @@ class RunResult:
     extras: dict = field(default_factory=dict)  # e.g. the PressureResult
 
 
-def _csv_text(header: list[str], rows: np.ndarray) -> str:
-    buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow(header)
-    np.savetxt(buf, rows, fmt="%.10g", delimiter=",")
-    return buf.getvalue()
+#: Rows formatted per piece of a CSV output (a few MB of text: each piece is quick, a stop signal waits
+#: for one piece at most; a 600 000-sample nodes.csv as one string took seconds to encode and write).
+CSV_ROWS_PER_PIECE = 20_000
+
+
+def _write_csv(path: Path, header: list[str], rows: np.ndarray) -> None:
+    """rows (n, n_columns) under a header line, written atomically piece by piece."""
+    def write(f) -> None:
+        head = io.StringIO()
+        csv.writer(head, lineterminator="\n").writerow(header)
+        f.write(head.getvalue().encode("utf-8"))
+        for start in range(0, len(rows), CSV_ROWS_PER_PIECE):
+            piece = io.StringIO()
+            np.savetxt(piece, rows[start:start + CSV_ROWS_PER_PIECE], fmt="%.10g", delimiter=",")
+            f.write(piece.getvalue().encode("utf-8"))
+
+    atomic.write_with(path, write)
 
 
 def sample_times(duration_s: float, interval_s: float) -> np.ndarray:
@@ -297,17 +309,17 @@ def _write_outputs(plan: Plan, out_dir: Path, mesh, actuation: ActuationForces, 
     if tracking is not None:
         arrays.update(forward_times_s=tracking.times_s, forward_q=tracking.q,
                       forward_position_error_m=tracking.position_error_m, forward_gradient_error=tracking.gradient_error)
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)  # uncompressed: float noise compresses by 10-20 % and zlib took 0.1-1 s
-    atomic.write_bytes(out_dir / "timeseries.npz", buf.getvalue())
+    # uncompressed (float noise compresses by 10-20 % and zlib took 0.1-1 s), streamed into the file in
+    # numpy's 16 MB pieces rather than built in memory first
+    atomic.write_with(out_dir / "timeseries.npz", lambda f: np.savez(f, **arrays))
     files.append("timeseries.npz")
     if plan.output.csv:
         free = np.setdiff1d(np.arange(mesh.n_dof), actuation.support_dofs)
         header = ["time_s"] + [f"node{d // 6 + 1}_{FORCE_NAMES[d % 6]}_{FORCE_UNITS[d % 6]}" for d in free]
-        atomic.write_text(out_dir / "actuation.csv", _csv_text(header, np.column_stack([t, actuation.actuation[:, free]])))
+        _write_csv(out_dir / "actuation.csv", header, np.column_stack([t, actuation.actuation[:, free]]))
         units = ("m", "m", "1", "1", "1", "1")
         header = ["time_s"] + [f"node{d // 6 + 1}_{COMPONENT_NAMES[d % 6]}_{units[d % 6]}" for d in range(mesh.n_dof)]
-        atomic.write_text(out_dir / "nodes.csv", _csv_text(header, np.column_stack([t, actuation.q])))
+        _write_csv(out_dir / "nodes.csv", header, np.column_stack([t, actuation.q]))
         files += ["actuation.csv", "nodes.csv"]
     if figures != "none":
         from . import figures as fg

@@ -247,3 +247,23 @@ def test_killed_run_keeps_finished_stages(tmp_path):
     assert np.array_equal(back["inverse/multipliers"].data, np.column_stack([np.cos(t), t]))
     assert np.array_equal(back["inverse/multipliers"].extra["times_s"], t)
     assert "msc.run" in run.metadata  # metadata is written at once, outside the chunks
+
+
+def test_a_stopped_run_keeps_its_mcap_and_drops_the_in_memory_rrd(tmp_path):
+    """A stop signal (Interrupted) inside open_recorders: the MCAP, written as the run went, is closed and
+    readable; the .rrd, held in memory until the end, is not written (draining a large recording took
+    1-2 s of the 2 s a stop may take); any other failure still writes both."""
+    from msc.pipeline.errors import Interrupted
+
+    series = np.linspace(0.0, 1.0, 2000)
+    with pytest.raises(Interrupted):
+        with open_recorders(tmp_path / "stopped") as rec:
+            rec.series("pressure/shared", series, series)
+            raise Interrupted(15, "SIGTERM")
+    assert not (tmp_path / "stopped" / "run.rrd").exists()
+    assert [r.path for r in records(read_run(tmp_path / "stopped" / "run.mcap"))] == ["pressure/shared"]
+    with pytest.raises(RuntimeError):
+        with open_recorders(tmp_path / "failed") as rec:
+            rec.series("pressure/shared", series, series)
+            raise RuntimeError("a bug")
+    assert (tmp_path / "failed" / "run.rrd").is_file() and (tmp_path / "failed" / "run.mcap").is_file()
