@@ -8,6 +8,7 @@ coordinates (independent of the extraction); the reconstruction is pipeline.reco
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -184,7 +185,13 @@ def test_empty_image(tmp_path):
 def test_two_bodies(tmp_path):
     img = _rest()
     img[300:460, 300:600] = img[60:220, 200:500]  # a second orange slab below the beam
-    assert "frame_000.png" in _expect(_folder(tmp_path, [img]), "two separate bodies")
+    message = _expect(_folder(tmp_path, [img]), "two separate bodies")
+    assert "frame_000.png" in message
+    # the message says where both are, in photo pixels, so that the user can draw the --roi
+    boxes = [tuple(map(int, b)) for b in re.findall(r"x (\d+)-(\d+), y (\d+)-(\d+)", message)]
+    assert len(boxes) == 2 and "photo pixels" in message, message
+    assert any(abs(x0 - 300) <= 6 and abs(x1 - 600) <= 6 and 294 <= y0 < y1 <= 466  # inside the slab's rows
+               for x0, x1, y0, y1 in boxes), message
 
 
 def test_body_cut_by_border(tmp_path):

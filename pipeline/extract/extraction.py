@@ -182,7 +182,8 @@ def _mask_and_features(picture: Picture, work: NDArray, rig: _Rig, params: Param
         feature[rig.ignore] = float(feature.min())
         raw[rig.ignore] = 0
     cut = clamp_face.cut_mask(raw, rig.clamp)
-    bm = body_mask(cut, picture.where, params.segment, rig.beyond_clamp_box, find_beyond_clamp=first)
+    bm = body_mask(cut, picture.where, params.segment, rig.beyond_clamp_box, find_beyond_clamp=first,
+                   to_photo=rig.to_photo)
     return feature, raw, bm
 
 

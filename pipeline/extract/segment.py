@@ -387,11 +387,12 @@ def _beyond_clamp(labels: NDArray, body: int, other: int, half_width: float, par
 
 
 def body_mask(raw: NDArray, where: str, params: SegmentParams, beyond_clamp_box=None,
-              find_beyond_clamp: bool = False) -> BodyMask:
+              find_beyond_clamp: bool = False, to_photo=None) -> BodyMask:
     """The body's filled mask from a raw 0/255 mask: morphology, the one large elongated component that is
     not clutter touching two image borders, holes filled. A second large component is an error, unless
     it is the part of the body beyond the clamp (seen on the rest photo along the body's axis,
-    `find_beyond_clamp`, or inside `beyond_clamp_box` on the others)."""
+    `find_beyond_clamp`, or inside `beyond_clamp_box` on the others). ``to_photo`` maps working-image
+    points (n, 2) to photo pixels, for messages that say where a component is."""
     m = imaging.open_close(raw, params.morphology_px)
     labels, areas, boxes = imaging.components(m)
     if not len(areas) or areas.max() < params.min_body_fraction * m.size:
@@ -437,9 +438,18 @@ def body_mask(raw: NDArray, where: str, params: SegmentParams, beyond_clamp_box=
             left_out.append(f"a part of the body beyond the clamp ({int(areas[i])} px)")
             continue
         raise ExtractionError(
-            f"{where}: two separate bodies found ({int(areas[chosen])} and {int(areas[i])} px); show one body only "
-            "(--roi, --exclude MASK.png, cover the other object), or give --color-range")
+            f"{where}: two separate bodies found, at {_located(boxes, chosen, to_photo)} and at "
+            f"{_located(boxes, i, to_photo)} ({'photo pixels' if to_photo else 'pixels'}); show one body only "
+            "(--roi X,Y,W,H around it, --exclude MASK.png, cover the other object), or give --color-range")
     return BodyMask(imaging.fill_holes(body), tuple(left_out), box)
+
+
+def _located(boxes: NDArray, i: int, to_photo=None) -> str:
+    """Component i's box for a message, in photo pixels when ``to_photo`` is given."""
+    x, y, w, h = (float(v) for v in boxes[i])
+    corners = np.array([[x, y], [x + w, y + h]])
+    (x0, y0), (x1, y1) = corners if to_photo is None else np.asarray(to_photo(corners), float)
+    return f"x {x0:.0f}-{x1:.0f}, y {y0:.0f}-{y1:.0f}"
 
 
 def _over_component(reduce, values: NDArray, labels: NDArray, boxes: NDArray, i: int) -> float:
