@@ -144,9 +144,7 @@ def run() -> None:
     try:
         app()
     except Interrupted as exc:
-        print(f"error: {exc}: the run stopped; its logs are closed, and an earlier run in the same folder is "
-              "untouched", file=sys.stderr)
-        code = exc.exit_code
+        code = _stopped(exc)
     except SystemExit as exc:
         if exc.code is None:
             code = 0
@@ -160,10 +158,7 @@ def run() -> None:
         code = EXIT_INPUT
     except Exception as exc:  # noqa: BLE001  (a bug: one line here, the traceback in a file)
         if STOPPED["signum"] is not None:  # the stop signal, surfacing as another exception
-            stopped = Interrupted(STOPPED["signum"], signal.Signals(STOPPED["signum"]).name)
-            print(f"error: {stopped}: the run stopped; its logs are closed, and an earlier run in the same folder is "
-                  "untouched", file=sys.stderr)
-            code = stopped.exit_code
+            code = _stopped(Interrupted(STOPPED["signum"], signal.Signals(STOPPED["signum"]).name))
         else:
             code = EXIT_INTERNAL
             _report_bug(exc)
@@ -173,6 +168,13 @@ def run() -> None:
         except (OSError, ValueError):  # a closed or broken pipe: nothing more can be said
             pass
     os._exit(code)
+
+
+def _stopped(exc) -> int:
+    """The one line of a run stopped by a signal (an ``Interrupted``); returns its exit code."""
+    print(f"error: {exc}: the run stopped; its logs are closed, and an earlier run in the same folder is untouched",
+          file=sys.stderr)
+    return exc.exit_code
 
 
 def _report_bug(exc: BaseException) -> None:

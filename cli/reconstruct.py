@@ -222,7 +222,7 @@ def _run(input_path, out, elements, length, height, width, method, scale, marker
     """Extract (photos, video) or read (point file) and reconstruct into ``out`` (and its overlays
     beside it); ``shown`` is the path the messages name (the final one, when ``out`` is staged)."""
     from msc.pipeline.errors import InputError
-    from msc.pipeline.reconstruct import ReconstructionError, check_shapes, reconstruct
+    from msc.pipeline.reconstruct import check_shapes, reconstruct
     from msc.pipeline.record import NULL_RECORDER
     from msc.pipeline.shapes_io import InputFileError, check_nodal_frames, read_points, write_shapes
 
@@ -269,7 +269,7 @@ def _run(input_path, out, elements, length, height, width, method, scale, marker
         # the same test msc control applies to shapes.json: a fit no body takes is refused here, not there
         check_nodal_frames(frames, input_path, advice="the points do not describe a body of this length and "
                            "height: check --length, --height and the units of the file")
-    except (ReconstructionError, InputError) as exc:
+    except InputError as exc:  # a ReconstructionError, or a fit no body takes
         fail(str(exc))
     if extraction is not None:  # where "down" is in the shapes' frame (x along the rest body at the clamp)
         from dataclasses import replace

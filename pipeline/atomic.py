@@ -3,8 +3,12 @@ over the target (os.replace), so a reader or a killed run never sees a half-writ
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import tempfile
+import time
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -79,8 +83,6 @@ class StagedRun:
         """owned: the names this command's outputs have in ``out`` (for a command that shares its folder,
         as msc reconstruct shares it with the run: shapes.json, its overlays and logs): those replace
         the manifest, which is then neither read nor written. last: the names committed last."""
-        import uuid
-
         self.owned = None if owned is None else [str(n) for n in owned]
         self.last = tuple(last)
         self.out = Path(out)
@@ -120,11 +122,8 @@ class StagedRun:
         return out
 
     def _previous(self) -> list[str]:
-        import json
-
         if self.owned is not None:
             return list(self.owned)
-
         try:
             names = json.loads((self.out / MANIFEST).read_text(encoding="utf-8")).get("outputs", [])
         except (OSError, ValueError, AttributeError):
@@ -138,9 +137,6 @@ class StagedRun:
         outputs are first moved aside (into ``.staging-<id>.old/``, removed at the end), so that a rename
         that fails (EIO, a folder that changed under the run) is undone: then ``out`` is as it was, the
         staged outputs are back in the staging folder, and the error is raised."""
-        import json
-        import shutil
-
         names = sorted(p.name for p in self.path.iterdir())
         stale = set(self._previous()) - set(names)
         last = list(self.last)
@@ -180,8 +176,6 @@ class StagedRun:
 
     def abandon(self, keep: bool = False) -> Path | None:
         """Leave ``out`` as it was; with keep, the staged files go to ``out/failed-<time>/`` (returned)."""
-        import shutil
-
         if self.done:
             return None
         self.done = True
@@ -207,8 +201,6 @@ class StagedRun:
 
 
 def _stamp() -> str:
-    import time
-
     return time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
 
 

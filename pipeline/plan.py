@@ -178,9 +178,9 @@ class SolverSpec(_Section):
 
 # --- pressure (declared here; the stage lives in pipeline/pressure.py) ---------------------------
 class ChamberSpec(_Section):
-    x1_start_m: Annotated[float, Field(ge=-100.0, le=100.0)]
-    x1_end_m: Annotated[float, Field(ge=-100.0, le=100.0)]
-    offset_m: Annotated[float, Field(ge=-100.0, le=100.0)]  # cavity centre from the centreline, + towards +x2
+    x1_start_m: Coordinate
+    x1_end_m: Coordinate
+    offset_m: Coordinate  # cavity centre from the centreline, + towards +x2
     height_m: Annotated[float, Field(ge=0.0, le=100.0)]
     line: str = "main"
     polygon_m: list[tuple[Coordinate, Coordinate]] | None = None  # alternative to the rectangle, reference coords
@@ -190,7 +190,7 @@ class ChamberSpec(_Section):
 
 
 class PressurePointSpec(_Section):
-    x1_m: Annotated[float, Field(ge=-100.0, le=100.0)]
+    x1_m: Coordinate
     face: Literal["top", "bottom"]
     patch_length_m: Length | None = None
 

@@ -66,6 +66,10 @@ class Recorder(Protocol):
     def close(self) -> None:
         """Flush and close; safe to call twice."""
 
+    def discard(self) -> None:
+        """End at once (a run stopped by a signal): what is already on disk is closed and kept, what a
+        recorder still holds in memory may be dropped."""
+
 
 class _StageTimer:
     @contextmanager
@@ -81,6 +85,10 @@ class _StageTimer:
 
     def _stage_event(self, name: str, event: str, seconds: float) -> None:
         pass
+
+    def discard(self) -> None:
+        """End at once; for a recorder that writes as it goes, that is close()."""
+        self.close()
 
 
 class NullRecorder(_StageTimer):
@@ -202,11 +210,17 @@ class FanoutRecorder:
                 r.metadata(name, data)
 
     def close(self) -> None:
+        self._end_all("close")
+
+    def discard(self) -> None:
+        self._end_all("discard")
+
+    def _end_all(self, how: str) -> None:
         first: BaseException | None = None
         for r in self.recorders:
             try:
-                r.close()
-            except BaseException as exc:  # noqa: BLE001  (close the others, then re-raise)
+                getattr(r, how, r.close)()
+            except BaseException as exc:  # noqa: BLE001  (end the others, then re-raise)
                 first = first or exc
         if first is not None:
             raise first

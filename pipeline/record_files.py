@@ -78,7 +78,8 @@ def open_recorders(
     The plan text, its sha256 and every input file's sha256 are stored first (MCAP metadata, and a
     static markdown document ``metadata/...`` in rerun); ``info`` is a ``provenance(...)`` made by the
     caller (so that summary.json names the same run id), else it is made here with paths relative to
-    ``relative_to``: the folder the logs end up in (default ``out_dir``; a staged run's final folder). ``layout`` picks the rerun blueprint (``run`` or ``reconstruct``). The recorder's
+    ``relative_to``: the folder the logs end up in (default ``out_dir``; a staged run's final folder).
+    ``layout`` picks the rerun blueprint (``run`` or ``reconstruct``). The recorder's
     ``provenance`` attribute holds the records. Both files are flushed and closed on every way out,
     including exceptions and KeyboardInterrupt (then an error closing them, e.g. a full disk, gives way
     to the exception that ended the run); a run stopped by a signal (Interrupted) keeps its MCAP and
@@ -111,12 +112,8 @@ def open_recorders(
             fan.metadata(record, data)
         yield fan
     except BaseException as exc:
-        if isinstance(exc, Interrupted):  # stop within 2 s: the in-memory .rrd is dropped, the MCAP kept
-            for backend in backends:
-                if hasattr(backend, "discard"):
-                    backend.discard()
-        try:
-            fan.close()
+        try:  # stopped by a signal: end within 2 s, so the in-memory .rrd is dropped and the MCAP kept
+            fan.discard() if isinstance(exc, Interrupted) else fan.close()
         except OSError:  # a full disk: the failed run's logs are lost with it, and its own error is the one to report
             pass
         raise

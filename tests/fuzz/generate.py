@@ -660,6 +660,17 @@ def _points_case(ws: Workspace, index: int, name: str, data: bytes | None, extra
     return Case(index, "points", "reconstruct", args, note, files, copies, must_fail=must_fail, timeout_s=60.0)
 
 
+def _replace_cell(lines: list[str], rng: random.Random, values: list[str]) -> tuple[int, int, str]:
+    """Put one of ``values`` into a random cell of a random data line of a CSV (lines, in place); returns
+    (line index, column index, value). The draws, in this order, are part of the seeded cases."""
+    r = rng.randrange(1, len(lines))
+    cells = lines[r].split(",")
+    c = rng.randrange(len(cells))
+    cells[c] = rng.choice(values)
+    lines[r] = ",".join(cells)
+    return r, c, cells[c]
+
+
 def gen_points(ws: Workspace, index: int, rng: random.Random) -> Case:
     kind = rng.choice(["csv", "csv", "npz", "json", "json"])
     name = f"points.{kind}"
@@ -668,12 +679,8 @@ def gen_points(ws: Workspace, index: int, rng: random.Random) -> Case:
         op = rng.randrange(14)
         must_fail = True
         if op < 4:
-            r = rng.randrange(1, len(lines))
-            cells = lines[r].split(",")
-            c = rng.randrange(len(cells))
-            value = rng.choice(["nan", "inf", "-inf", "1e300", "-1e300", "1e200", "1.7e308", "abc", "", "1e-320"])
-            cells[c] = value
-            lines[r] = ",".join(cells)
+            r, c, value = _replace_cell(lines, rng, ["nan", "inf", "-inf", "1e300", "-1e300", "1e200", "1.7e308",
+                                                     "abc", "", "1e-320"])
             note = f"line {r + 1} column {c + 1} = {value!r}"
             must_fail = value in ("nan", "inf", "-inf", "abc", "") or (c == 0 and value != "1e-320")
         elif op == 4:
@@ -899,13 +906,9 @@ def gen_export(ws: Workspace, index: int, rng: random.Random) -> Case:
     op = rng.randrange(14)
     must_fail = True
     if op < 3:
-        r = rng.randrange(1, len(lines))
-        cells = lines[r].split(",")
-        c = rng.randrange(len(cells))
-        cells[c] = rng.choice(["nan", "inf", "1e300", "-1e300", "x", ""])
-        lines[r] = ",".join(cells)
+        r, c, value = _replace_cell(lines, rng, ["nan", "inf", "1e300", "-1e300", "x", ""])
         note = f"pressure.csv line {r + 1} = {lines[r]!r}"
-        must_fail = cells[c] not in ("1e300", "-1e300") or c == 0
+        must_fail = value not in ("1e300", "-1e300") or c == 0
     elif op == 3:
         lines = [lines[0]] + lines[1:][::-1]
         note = "times decrease"

@@ -281,6 +281,24 @@ def run_case(case: Case, scratch: Path, keep: bool = False, timeout_scale: float
             shutil.rmtree(folder, ignore_errors=True)
 
 
+def _stop(proc: subprocess.Popen, name: str, outcome: Outcome, before: str) -> tuple[bytes, bytes]:
+    """Send signal ``name`` and wait TERM_GRACE_S for the end (outcome.stop_s); still running then is a
+    hang (the group is killed). ``before``: what the details say first. Returns stdout, stderr."""
+    t_sig = time.monotonic()
+    proc.send_signal(getattr(signal, name))
+    try:
+        out, err = proc.communicate(timeout=TERM_GRACE_S)
+    except subprocess.TimeoutExpired:
+        outcome.findings.append("hang")
+        outcome.details.append(f"{before}still running {TERM_GRACE_S} s after {name}")
+        _kill_group(proc)
+        return proc.communicate()
+    outcome.stop_s = time.monotonic() - t_sig
+    if before:
+        outcome.details.append(f"{before}{name} ended it in {outcome.stop_s:.2f} s")
+    return out, err
+
+
 def _execute(case: Case, folder: Path, outcome: Outcome, timeout_scale: float) -> None:
     timeout = case.timeout_s * timeout_scale
     t0 = time.monotonic()
@@ -293,33 +311,14 @@ def _execute(case: Case, folder: Path, outcome: Outcome, timeout_scale: float) -
             try:
                 out, err = proc.communicate(timeout=delay)
             except subprocess.TimeoutExpired:
-                t_sig = time.monotonic()
-                proc.send_signal(getattr(signal, name))
-                try:
-                    out, err = proc.communicate(timeout=TERM_GRACE_S)
-                    outcome.stop_s = time.monotonic() - t_sig
-                except subprocess.TimeoutExpired:
-                    outcome.findings.append("hang")
-                    outcome.details.append(f"still running {TERM_GRACE_S} s after {name}")
-                    _kill_group(proc)
-                    out, err = proc.communicate()
+                out, err = _stop(proc, name, outcome, "")
         else:
             try:
                 out, err = proc.communicate(timeout=timeout)
             except subprocess.TimeoutExpired:
-                proc.send_signal(signal.SIGTERM)
-                t_sig = time.monotonic()
-                try:
-                    out, err = proc.communicate(timeout=TERM_GRACE_S)
-                    outcome.stop_s = time.monotonic() - t_sig
+                out, err = _stop(proc, "SIGTERM", outcome, f"still running after {timeout:.0f} s; ")
+                if "hang" not in outcome.findings:
                     outcome.slow = True
-                    outcome.details.append(f"still running after {timeout:.0f} s; SIGTERM ended it in "
-                                           f"{outcome.stop_s:.2f} s")
-                except subprocess.TimeoutExpired:
-                    outcome.findings.append("hang")
-                    outcome.details.append(f"still running after {timeout:.0f} s and {TERM_GRACE_S} s after SIGTERM")
-                    _kill_group(proc)
-                    out, err = proc.communicate()
     finally:
         if proc.poll() is None:
             _kill_group(proc)
