@@ -6,7 +6,9 @@ the reference: einsum kernels and a complex step, used by the tests and for comp
 as loops over samples, elements and quadrature points: F (and F') once per point of the 5 x 3 rule,
 the D0 (or plain D) stress at every point, the Poisson part D - D0 only at the middle points x2 = 0
 (which are its 5 x 1 rule), the viscous stress at every point. Element dofs are the contiguous block
-6e..6e+11, so no gather is needed. Threads over samples for large batches.
+6e..6e+11, so no gather is needed. One configuration at a time (the time integrators' Newton steps)
+is a scalar loop; many configurations (every sample of a trajectory) run in blocks of SAMPLE_BLOCK
+samples with the sample loop innermost, vectorized (SIMD), and threaded over blocks for large batches.
 
 What a kernel needs about the body is one frozen ``FusedLayout`` (a NamedTuple, which numba takes as
 one argument). Time integration, the Newton matrices and their factorization live in
@@ -18,6 +20,7 @@ from __future__ import annotations
 import types
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numba import njit, prange
 from numpy.typing import NDArray
@@ -237,8 +240,9 @@ def _internal_row(q, qd, t, layout, elastic, viscous, out):
 
 
 def _internal_kernel_py(q, qd, layout, elastic, viscous, out):
-    """out += Q_k (if elastic) + Q_v (if viscous) on the full rule: q, qd, out (n_t, n_dof), row by row."""
-    for t in prange(q.shape[0]):
+    """out += Q_k (if elastic) + Q_v (if viscous) on the full rule: q, qd, out (n_t, n_dof), row by row
+    (the time integrators' one configuration per call)."""
+    for t in range(q.shape[0]):
         _internal_row(q, qd, t, layout, elastic, viscous, out)
 
 
@@ -254,22 +258,142 @@ def _inertia_row(a, t, M_el, scale, out):
             out[t, b + i] += scale * s
 
 
-def _equation_rows_py(q, qd, qdd, layout, M_el, gravity, viscous, out):
-    """out[t] = Q_k + Q_v + Q_g - M q''[t] (the first block row of Eq. 7) in one pass per sample."""
-    for t in prange(q.shape[0]):
-        for j in range(q.shape[1]):
-            out[t, j] = gravity[j]
-        _internal_row(q, qd, t, layout, True, viscous, out)
-        _inertia_row(qdd, t, M_el, -1.0, out)
-
-
 # fastmath "contract" only (fused multiply-adds, 1.2x): on states with det F > 0.4 the results stay
 # within 1e-15 relative of the einsum reference; full fastmath (reassociation) loses digits in the
 # Green strain (F^T F - I) / 2 and is not used.
 internal_forces_into = njit(cache=True, fastmath={"contract"})(_internal_kernel_py)
-_internal_parallel = njit(cache=True, fastmath={"contract"}, parallel=True)(_variant(_internal_kernel_py, "_parallel"))
-_equation_rows_serial = njit(cache=True, fastmath={"contract"})(_equation_rows_py)
-_equation_rows_parallel = njit(cache=True, fastmath={"contract"}, parallel=True)(_variant(_equation_rows_py, "_parallel"))
+
+
+# --- many configurations: the samples of a block in the innermost loop (SIMD) ----------------------
+#: Configurations per block of the batch kernel. Each quadrature point's arithmetic runs over the
+#: block's samples in the innermost loop, which LLVM turns into AVX2/AVX-512 code (5x the scalar
+#: per-sample loop at 10001 samples; 16, 32 and 64 measured the same).
+SAMPLE_BLOCK = 32
+
+
+@njit(inline="always", fastmath={"contract"})
+def _forces_block(q, qd, qdd, t0, nb, layout, M_el, gravity, elastic, viscous, inertia, out, X, V, G):
+    """out[t0:t0+nb] = gravity + Q_k (if elastic) + Q_v (if viscous) - M q'' (if inertia).
+
+    Element by element: the element's dofs of the block's samples transposed into X, V (12, B), the
+    element force accumulated in G (12, B), then added to out (elements share their nodes' dofs).
+    Same points, weights and stresses as _internal_row (the Poisson part at the middle points x2 = 0
+    with dV_mid, the Mooney-Rivlin stress where hyper_mode puts it); branches depend on the point
+    only, never on the sample, so that the sample loop vectorizes.
+    """
+    grad, dV, D_all, D_mid, dV_mid = layout.grad, layout.dV, layout.D_all, layout.D_mid, layout.dV_mid
+    n_x2 = layout.n_x2
+    n_el, n_q = dV.shape
+    n_x1 = n_q // n_x2
+    mid = n_x2 // 2
+    two_mu, lam, hyper, c10, c01 = 2.0 * layout.mu, layout.lam, layout.hyper_mode, layout.c10, layout.c01
+    on = 1.0 if elastic else 0.0
+    d00, d01, d02 = on * D_all[0, 0], on * D_all[0, 1], on * D_all[0, 2]
+    d10, d11, d12 = on * D_all[1, 0], on * D_all[1, 1], on * D_all[1, 2]
+    d20, d21, d22 = on * D_all[2, 0], on * D_all[2, 1], on * D_all[2, 2]
+    m00, m01, m02 = on * D_mid[0, 0], on * D_mid[0, 1], on * D_mid[0, 2]
+    m10, m11, m12 = on * D_mid[1, 0], on * D_mid[1, 1], on * D_mid[1, 2]
+    m20, m21, m22 = on * D_mid[2, 0], on * D_mid[2, 1], on * D_mid[2, 2]
+    for s in range(nb):
+        for j in range(q.shape[1]):
+            out[t0 + s, j] = gravity[j]
+    for e in range(n_el):
+        b = 6 * e
+        for s in range(nb):
+            for i in range(12):
+                X[i, s] = q[t0 + s, b + i]
+                V[i, s] = qd[t0 + s, b + i]
+                G[i, s] = 0.0
+        for i1 in range(n_x1):
+            for i2 in range(n_x2):
+                p = i1 * n_x2 + i2
+                # g_k = (a_k, c_k): the reference gradients of the 6 shape functions at this point
+                a0, a1, a2 = grad[e, p, 0, 0], grad[e, p, 1, 0], grad[e, p, 2, 0]
+                a3, a4, a5 = grad[e, p, 3, 0], grad[e, p, 4, 0], grad[e, p, 5, 0]
+                c0, c1, c2 = grad[e, p, 0, 1], grad[e, p, 1, 1], grad[e, p, 2, 1]
+                c3, c4, c5 = grad[e, p, 3, 1], grad[e, p, 4, 1], grad[e, p, 5, 1]
+                w = dV[e, p]
+                wm = dV_mid[e, i1] if i2 == mid else 0.0
+                wh = 0.0
+                if elastic and hyper != HYPER_NONE:
+                    wh = w if hyper == HYPER_ALL_POINTS else wm
+                for s in range(nb):
+                    F11 = X[0, s] * a0 + X[2, s] * a1 + X[4, s] * a2 + X[6, s] * a3 + X[8, s] * a4 + X[10, s] * a5
+                    F12 = X[0, s] * c0 + X[2, s] * c1 + X[4, s] * c2 + X[6, s] * c3 + X[8, s] * c4 + X[10, s] * c5
+                    F21 = X[1, s] * a0 + X[3, s] * a1 + X[5, s] * a2 + X[7, s] * a3 + X[9, s] * a4 + X[11, s] * a5
+                    F22 = X[1, s] * c0 + X[3, s] * c1 + X[5, s] * c2 + X[7, s] * c3 + X[9, s] * c4 + X[11, s] * c5
+                    E11, E22, G12 = _green_voigt(F11, F12, F21, F22)
+                    S11 = w * (d00 * E11 + d01 * E22 + d02 * G12) + wm * (m00 * E11 + m01 * E22 + m02 * G12)
+                    S22 = w * (d10 * E11 + d11 * E22 + d12 * G12) + wm * (m10 * E11 + m11 * E22 + m12 * G12)
+                    S12 = w * (d20 * E11 + d21 * E22 + d22 * G12) + wm * (m20 * E11 + m21 * E22 + m22 * G12)
+                    if viscous:
+                        L11 = V[0, s] * a0 + V[2, s] * a1 + V[4, s] * a2 + V[6, s] * a3 + V[8, s] * a4 + V[10, s] * a5
+                        L12 = V[0, s] * c0 + V[2, s] * c1 + V[4, s] * c2 + V[6, s] * c3 + V[8, s] * c4 + V[10, s] * c5
+                        L21 = V[1, s] * a0 + V[3, s] * a1 + V[5, s] * a2 + V[7, s] * a3 + V[9, s] * a4 + V[11, s] * a5
+                        L22 = V[1, s] * c0 + V[3, s] * c1 + V[5, s] * c2 + V[7, s] * c3 + V[9, s] * c4 + V[11, s] * c5
+                        V11, V22, V12 = _viscous(F11, F12, F21, F22, L11, L12, L21, L22, two_mu, lam)
+                        S11, S22, S12 = S11 + w * V11, S22 + w * V22, S12 + w * V12
+                    if wh != 0.0:
+                        M11, M22, M12 = _mooney(F11, F12, F21, F22, c10, c01)
+                        S11, S22, S12 = S11 + wh * M11, S22 + wh * M22, S12 + wh * M12
+                    P11 = F11 * S11 + F12 * S12  # F S, scattered as -(F S) g_k
+                    P12 = F11 * S12 + F12 * S22
+                    P21 = F21 * S11 + F22 * S12
+                    P22 = F21 * S12 + F22 * S22
+                    G[0, s] -= P11 * a0 + P12 * c0
+                    G[1, s] -= P21 * a0 + P22 * c0
+                    G[2, s] -= P11 * a1 + P12 * c1
+                    G[3, s] -= P21 * a1 + P22 * c1
+                    G[4, s] -= P11 * a2 + P12 * c2
+                    G[5, s] -= P21 * a2 + P22 * c2
+                    G[6, s] -= P11 * a3 + P12 * c3
+                    G[7, s] -= P21 * a3 + P22 * c3
+                    G[8, s] -= P11 * a4 + P12 * c4
+                    G[9, s] -= P21 * a4 + P22 * c4
+                    G[10, s] -= P11 * a5 + P12 * c5
+                    G[11, s] -= P21 * a5 + P22 * c5
+        if inertia:
+            for s in range(nb):
+                for j in range(12):
+                    V[j, s] = qdd[t0 + s, b + j]
+            for i in range(12):
+                for j in range(12):
+                    m = M_el[e, i, j]
+                    for s in range(nb):
+                        G[i, s] -= m * V[j, s]
+        for s in range(nb):
+            for i in range(12):
+                out[t0 + s, b + i] += G[i, s]
+
+
+@njit(cache=True, fastmath={"contract"}, parallel=True)
+def _forces_batch(q, qd, qdd, layout, M_el, gravity, elastic, viscous, inertia, out):
+    """_forces_block over all samples, threaded over blocks. Compiled with parallel=True even where
+    it runs on one thread: numba marks a parallel loop body's arrays noalias, which is what lets
+    LLVM vectorize the sample loop (the same code without it ran 10x slower, scalar)."""
+    n_t = q.shape[0]
+    for k in prange((n_t + SAMPLE_BLOCK - 1) // SAMPLE_BLOCK):
+        X = np.empty((12, SAMPLE_BLOCK))
+        V = np.empty((12, SAMPLE_BLOCK))
+        G = np.empty((12, SAMPLE_BLOCK))
+        t0 = k * SAMPLE_BLOCK
+        _forces_block(q, qd, qdd, t0, min(SAMPLE_BLOCK, n_t - t0), layout, M_el, gravity, elastic, viscous,
+                      inertia, out, X, V, G)
+
+
+def _run_batch(q, qd, qdd, layout, M_el, gravity, elastic, viscous, inertia) -> NDArray:
+    """_forces_batch into a new (n_t, n_dof) array, on one thread below PARALLEL_MIN_SAMPLES."""
+    out = np.empty(q.shape)
+    threads = numba.get_num_threads()
+    if q.shape[0] >= PARALLEL_MIN_SAMPLES or threads == 1:
+        _forces_batch(q, qd, qdd, layout, M_el, gravity, elastic, viscous, inertia, out)
+        return out
+    numba.set_num_threads(1)  # thread-local in numba: other threads' parallel calls are unaffected
+    try:
+        _forces_batch(q, qd, qdd, layout, M_el, gravity, elastic, viscous, inertia, out)
+    finally:
+        numba.set_num_threads(threads)
+    return out
 
 
 def equation_rows(q: NDArray, qdot: NDArray | None, qddot: NDArray, layout: FusedLayout, element_mass: NDArray,
@@ -278,24 +402,19 @@ def equation_rows(q: NDArray, qdot: NDArray | None, qddot: NDArray, layout: Fuse
     q = kernel_array(q)
     viscous = qdot is not None and (layout.mu != 0.0 or layout.lam != 0.0)
     qd = q if not viscous else kernel_array(qdot)
-    out = np.empty(q.shape)
-    kernel = _equation_rows_parallel if q.shape[0] >= PARALLEL_MIN_SAMPLES else _equation_rows_serial
-    kernel(q, qd, kernel_array(qddot), layout, kernel_array(element_mass),
-           kernel_array(gravity), viscous, out)
-    return out
+    return _run_batch(q, qd, kernel_array(qddot), layout, kernel_array(element_mass), kernel_array(gravity),
+                      True, viscous, True)
 
 
 def internal_forces_batch(q: NDArray, qdot: NDArray | None, layout: FusedLayout, elastic: bool = True) -> NDArray:
     """Q_k (if elastic) + Q_v (if qdot is given and the body is viscous), (n_t, n_dof), in one pass."""
     q = kernel_array(q)
-    out = np.zeros(q.shape)
     viscous = qdot is not None and (layout.mu != 0.0 or layout.lam != 0.0)
     if not (elastic or viscous):
-        return out
+        return np.zeros(q.shape)
     qdot = q if not viscous else kernel_array(qdot)  # unread when not viscous
-    kernel = _internal_parallel if q.shape[0] >= PARALLEL_MIN_SAMPLES else internal_forces_into
-    kernel(q, qdot, layout, elastic, viscous, out)
-    return out
+    no_mass = np.zeros((1, 12, 12))  # unread: inertia off
+    return _run_batch(q, qdot, q, layout, no_mass, np.zeros(q.shape[1]), elastic, viscous, False)
 
 
 # --- element tangents: K_t = -dQ/dq and C_t = -dQ/dq' ---------------------------------------------
