@@ -93,11 +93,14 @@ def control(
         from msc.pipeline import run as run_module
         from msc.pipeline.record_files import new_run_id, provenance
 
+        preload = _start_preload()  # the compiled kernels load while the inputs are hashed and the logs open
+
         # a missing input is reported by the stage that reads it, with what to do; hash only what exists
         inputs = [Path(p) for p in plan_inputs(plan).values() if Path(p).is_file()]
         info = provenance(plan_path, inputs, run_id=new_run_id(), relative_to=out)
         with Progress(quiet) as progress:
             recorder = _open_recorder(no_log, staged.path, plan_path, info)
+            preload.join()  # before any stage runs a kernel: no two threads in numba's parallel loops
             context = recorder if hasattr(recorder, "__enter__") else nullcontext(recorder)
             with context as rec:
                 result = run_module.run_plan(plan, staged.path, rec if rec is not None else recorder, progress,
@@ -131,6 +134,23 @@ def control(
         kept = staged.abandon(keep=code != EXIT_INPUT)
         fail(message + (f" (its logs: {kept})" if kept else ""), code)
     _report(result, plan_path, out, quiet, verbose)
+
+
+def _start_preload():
+    """A thread that loads the inverse's compiled kernels from numba's cache (pipeline.warmup.preload_kernels)."""
+    import threading
+
+    from msc.pipeline.warmup import preload_kernels
+
+    def load() -> None:
+        try:
+            preload_kernels()
+        except Exception:  # noqa: BLE001  only a head start: the run itself reports whatever fails
+            pass
+
+    thread = threading.Thread(target=load, name="msc-preload", daemon=True)
+    thread.start()
+    return thread
 
 
 def _close(recorder) -> None:

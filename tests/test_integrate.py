@@ -254,3 +254,16 @@ def test_sensitivity_table_shape_is_checked():
     with pytest.raises(ValueError, match="pressure_sensitivity must be"):
         integrate(model, ACTUATOR.reference, np.zeros(ACTUATOR.n_dof), 1e-3, 1e-4, clamped_dofs(0), loads=loads,
                   pressure_sensitivity=np.zeros((3, 1, 2)))
+
+
+def test_preload_reaches_the_inverse_kernels_of_both_constraint_kinds():
+    """pipeline.warmup.preload_kernels (the head start of `msc control`) solves a partially and a fully
+    constrained motion: afterwards the batch force kernel, the step loop and the resampling each hold
+    a compiled version, so the first real inverse in the process loads nothing."""
+    from msc.pipeline.ancf import compiled as element
+    from msc.pipeline.integrate import steps, tables
+    from msc.pipeline.warmup import preload_kernels
+
+    preload_kernels()
+    for kernel in (element._forces_batch, steps.alpha_steps, tables.hermite5_into, tables.prescribed_rows_into):
+        assert kernel.signatures, kernel
