@@ -290,7 +290,8 @@ def _run(input_path, out, elements, length, height, width, method, scale, marker
 
     try:
         write_shapes(out, frames, source=str(input_path),
-                     frame_info=extraction.frame_info() if extraction is not None else None, warnings=warnings)
+                     frame_info=extraction.frame_info() if extraction is not None else None, warnings=warnings,
+                     points=cloud)
     except OSError as exc:
         fail(f"{shown}: cannot write ({exc.strerror or exc})")
     overlays = []

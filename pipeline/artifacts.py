@@ -127,13 +127,16 @@ class Keyframes:
     """The photographed shapes a keyframe motion passes through.
 
     times_s: (n_k,) s from the start of the motion; q: (n_k, n_dof) nodal coordinates; frames: (n_k,)
-    indices of the frames in the shapes file; time_source: how the times were chosen (for the summary).
+    indices of the frames in the shapes file; time_source: how the times were chosen (for the summary);
+    points: per keyframe the measured points (n_p, 5) [x1, x2, x, y, weight] of the shapes file
+    (shapes_io.read_frame_points), loaded only for pressure.fit.fit_to: points, else empty.
     """
 
     times_s: NDArray
     q: NDArray
     frames: NDArray
     time_source: str = ""
+    points: tuple = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "times_s", _frozen(self.times_s).reshape(-1))

@@ -207,7 +207,9 @@ class FitSpec(_Section):
     # their times (false: the quasi-static fit alone, for photos taken at rest)
     dynamic: bool = True
     knots_per_interval: int = Field(3, ge=1, le=100)  # cubic B-spline pieces of p(t) between two keyframes
-    smoothness: float = Field(1e-3, ge=0.0, le=1e6)  # weight of the curvature penalty of p(t)
+    # weight of the curvature penalty of p(t); default 1e-3 for positions, 1e-5 for points (whose
+    # residual lacks the labelling's tangential noise, so a weaker prior is enough: docs/pressure.md)
+    smoothness: float | None = Field(None, ge=0.0, le=1e6)
     max_iterations: int = Field(40, ge=1, le=10_000)
     # a keyframe whose best residual RMS is above this (default 1 % of L) is reported unreachable
     reachable_tolerance_m: Length | None = None

@@ -31,7 +31,9 @@ shapes.json (``write_shapes`` / ``read_shapes``)::
      "frames": [{"time_s": 0.0, "nodes": [[x, y, r_x1, r_x2, r_y1, r_y2], ...],   # n_elements + 1 nodes
                  "rms_residual_m": 1e-5, "max_residual_m": 3e-5, "method": "least_squares",
                  "image": "frame_000.png", "coverage": 0.999,              # photos only, optional
-                 "columns": {"pressure_pa": 0.0}}],                        # extra frames.csv columns, optional
+                 "columns": {"pressure_pa": 0.0},                          # extra frames.csv columns, optional
+                 "points": {"x1_m": [...], "x2_m": [...], "x_m": [...],   # a sample of the measured
+                            "y_m": [...], "weight": [...]}}],              # points, optional
      "gravity_direction": [gx, gy],                                         # optional, a unit vector
      "warnings": ["..."]}                                                   # optional
 
@@ -39,7 +41,9 @@ shapes.json (``write_shapes`` / ``read_shapes``)::
 for a level camera; the world x axis is the rest body's tangent at the fixed end, which a sagging rest
 body tilts from the image rows). ``read_shapes`` returns it as ``NodalFrames.gravity_direction`` (None in
 files without it); the other optional fields are ignored by ``read_shapes`` (files without them read as
-before); ``read_frame_columns`` returns the ``columns``.
+before); ``read_frame_columns`` returns the ``columns``, ``read_frame_points`` the ``points``: the measured
+points the nodes were fitted to (at most POINTS_PER_ELEMENT per element, evenly in x1; their material
+labels, positions and weights), for the pressure fit's ``fit_to: points``.
 
 Nodes are listed from the fixed end (node 1 in the paper) to the free end; r_x = dr/dx1, r_y = dr/dx2.
 All writes are atomic (temporary file in the same folder, then os.replace).
@@ -55,6 +59,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .artifacts import NodalFrames, PointCloud
 from .atomic import write_text
@@ -438,11 +443,36 @@ def write_points_csv(path: Path | str, cloud: PointCloud) -> Path:
 
 
 # --- shapes.json -----------------------------------------------------------------------------------
+#: Measured points kept per element and frame in shapes.json (``points``): enough for the pressure fit's
+#: point residual (24 per element: 0.3 MB for 7 frames of 16 elements), not the whole cloud.
+POINTS_PER_ELEMENT = 24
+#: Digits of the stored point coordinates (m): 0.1 um, far below a pixel.
+POINT_DIGITS = 7
+
+
+def frame_points(cloud: PointCloud, k: int, n_elements: int) -> dict:
+    """The ``points`` entry of frame k: at most POINTS_PER_ELEMENT * n_elements of its points, evenly
+    spaced in their x1 order (the photo's pixel grid, thinned), with their weights."""
+    rows = np.flatnonzero(cloud.frame == k)
+    rows = rows[np.argsort(cloud.material[rows, 0], kind="stable")]
+    keep = POINTS_PER_ELEMENT * n_elements
+    if len(rows) > keep:
+        rows = rows[np.round(np.linspace(0, len(rows) - 1, keep)).astype(int)]
+    mat, spa = cloud.material[rows], cloud.spatial[rows]
+
+    def values(a):
+        return [round(float(v), POINT_DIGITS) for v in a]
+
+    return {"x1_m": values(mat[:, 0]), "x2_m": values(mat[:, 1]), "x_m": values(spa[:, 0]), "y_m": values(spa[:, 1]),
+            "weight": [float(f"{w:.6g}") for w in cloud.weights[rows]]}
+
+
 def shapes_document(frames: NodalFrames, source: str = "", frame_info: Sequence[Mapping] | None = None,
-                    warnings: Sequence[str] = ()) -> dict:
+                    warnings: Sequence[str] = (), points: PointCloud | None = None) -> dict:
     """The msc.shapes/1 document of a NodalFrames (see the module docstring); frame_info: per frame, extra
     fields merged into its entry (``image``, ``coverage``, ``columns``: {name: number}); warnings: what
-    was suspicious about the input (a top-level list, only when there are any)."""
+    was suspicious about the input (a top-level list, only when there are any); points: the cloud the
+    nodes were fitted to (a sample of each frame's points is stored, ``frame_points``)."""
     nodes = frames.q.reshape(len(frames.times_s), frames.n_elements + 1, 6)
     n = len(frames.times_s)
     rms = frames.rms_residual_m if frames.rms_residual_m is not None else [None] * n
@@ -457,6 +487,8 @@ def shapes_document(frames: NodalFrames, source: str = "", frame_info: Sequence[
                  "method": frames.method}
         if frame_info is not None:
             entry.update(_json_safe(frame_info[k]))
+        if points is not None:
+            entry["points"] = frame_points(points, k, frames.n_elements)
         entries.append(entry)
     doc = {
         "schema": SHAPES_SCHEMA,
@@ -490,11 +522,11 @@ def _json_safe(info: Mapping) -> dict:
 
 
 def write_shapes(path: Path | str, frames: NodalFrames, source: str = "", frame_info: Sequence[Mapping] | None = None,
-                 warnings: Sequence[str] = ()) -> Path:
+                 warnings: Sequence[str] = (), points: PointCloud | None = None) -> Path:
     """Write shapes.json (msc.shapes/1) atomically (see ``shapes_document`` for the extras)."""
     if not np.all(np.isfinite(frames.q)):
         raise ValueError("refusing to write non-finite nodal coordinates")
-    doc = shapes_document(frames, source, frame_info, warnings)
+    doc = shapes_document(frames, source, frame_info, warnings, points)
     return atomic_write_text(path, json.dumps(doc, indent=1, allow_nan=False) + "\n")
 
 
@@ -519,6 +551,51 @@ def read_frame_columns(path: Path | str) -> dict[str, np.ndarray]:
         for name in names:
             out[name][k] = _number(path, columns, name, f"frames[{k}].columns.{name}")
     return out
+
+
+#: The fields of a frame's ``points`` entry, in the order of read_frame_points' columns.
+POINT_FIELDS = ("x1_m", "x2_m", "x_m", "y_m", "weight")
+
+
+def read_frame_points(path: Path | str) -> list[NDArray] | None:
+    """The per-frame ``points`` of a shapes.json: one (n_p, 5) array [x1, x2, x, y, weight] per frame (m;
+    weight > 0), or None for a file written without them. A frame without them, fields of unequal
+    lengths, fewer than MIN_FRAME_POINTS points, a value that is not a finite number or a weight that
+    is not positive is an InputFileError naming the frame and the field."""
+    path = Path(path)
+    doc = _load_json(path, "shapes")
+    frames = doc.get("frames")
+    if not isinstance(frames, list):
+        raise InputFileError(f"{path}: field frames must be a non-empty list")
+    per_frame = [fr.get("points") if isinstance(fr, dict) else None for fr in frames]
+    if all(p is None for p in per_frame):
+        return None
+    out = []
+    for k, entry in enumerate(per_frame):
+        name = f"frames[{k}].points"
+        if not isinstance(entry, dict):
+            raise InputFileError(f"{path}: field {name} is missing; every frame needs its points when one has "
+                                 "them (re-run msc reconstruct)")
+        try:
+            cols = [np.asarray(entry.get(f), dtype=float) for f in POINT_FIELDS]
+        except (TypeError, ValueError):
+            raise InputFileError(f"{path}: field {name} must hold lists of numbers {', '.join(POINT_FIELDS)}") from None
+        n = len(cols[0]) if cols[0].ndim == 1 else -1
+        if any(c.ndim != 1 or len(c) != n for c in cols):
+            raise InputFileError(f"{path}: field {name} must hold lists of equal length {', '.join(POINT_FIELDS)}")
+        if n < MIN_FRAME_POINTS:
+            raise InputFileError(f"{path}: field {name} has {n} points; at least {MIN_FRAME_POINTS} are needed")
+        table = np.stack(cols, 1)
+        if not np.all(np.isfinite(table)):
+            raise InputFileError(f"{path}: field {name} holds a NaN or infinite value")
+        if not np.all(table[:, 4] > 0):
+            raise InputFileError(f"{path}: field {name}.weight must be positive")
+        out.append(table)
+    return out
+
+
+#: Fewest points a frame's ``points`` may hold (a handful per element of the coarsest mesh).
+MIN_FRAME_POINTS = 8
 
 
 def read_shapes(path: Path | str) -> NodalFrames:

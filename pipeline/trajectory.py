@@ -359,12 +359,27 @@ def build_constraints(plan: Plan, mesh: Mesh, keyframes: NodalFrames | None = No
         else:
             law = _SplineLaw(_rest_to_rest_spline(times, key_q[:, dofs]), T)
         text = f"{len(idx)} keyframes at {source}, quintic spline ({kf.interpolation}), rest to rest"
-        targets = Keyframes(times, key_q, np.asarray(idx), source)
+        targets = Keyframes(times, key_q, np.asarray(idx), source, _keyframe_points(plan, idx))
     initial[dofs] = law(np.array([0.0]))[0][0]
     initial.setflags(write=False)
     dofs.setflags(write=False)
     return Constraints(dofs=dofs, labels=labels, duration_s=T, initial_q=initial, law=law, description=text,
                        keyframes=targets)
+
+
+def _keyframe_points(plan: Plan, idx: list[int]) -> tuple:
+    """The measured points of the keyframes (shapes_io.read_frame_points) when the pressure fit is to use
+    them (pressure.fit.fit_to: points), else (); () too for a shapes file without them (the pressure
+    stage says so)."""
+    if plan.pressure is None or plan.pressure.fit.fit_to != "points":
+        return ()
+    from .shapes_io import InputFileError, read_frame_points
+
+    try:
+        points = read_frame_points(plan.resolve(plan.motion.keyframes.shapes))
+    except InputFileError as exc:
+        raise InputError(str(exc)) from None
+    return () if points is None else tuple(points[i] for i in idx)
 
 
 def plan_thickness(plan: Plan, q: NDArray, source) -> NDArray:

@@ -19,9 +19,10 @@ SAMPLES = ROOT / "sample_images"
 runner = CliRunner(env={"COLUMNS": "200"})
 
 
-def run_set(name: str, folder: Path) -> tuple[dict, dict]:
+def run_set(name: str, folder: Path, fit: str = "") -> tuple[dict, dict]:
     """(summary.json, pressure_truth.json) of msc reconstruct + msc control on the set (the plan as shipped,
-    without the forward check of the generalized forces, which this test does not look at)."""
+    without the forward check of the generalized forces, which this test does not look at; fit: a
+    pressure.fit line appended to it)."""
     src = SAMPLES / name
     r = runner.invoke(app, ["reconstruct", str(src), "--length", "0.112", "--elements", "16",
                             "--out", str(folder / "shapes.json"), "--no-log", "-q"])
@@ -29,6 +30,9 @@ def run_set(name: str, folder: Path) -> tuple[dict, dict]:
     plan = (src / "plan.yaml").read_text().replace("solver: {time_step_s: 1.0e-4}",
                                                   "solver: {time_step_s: 1.0e-4, forward_check: false}")
     assert "forward_check: false" in plan
+    if fit:
+        assert "  fit:" not in plan
+        plan += f"  fit: {fit}\n"
     (folder / "plan.yaml").write_text(plan)
     r = runner.invoke(app, ["control", str(folder / "plan.yaml"), "--out", str(folder / "run"), "--no-log", "-q"])
     assert r.exit_code == 0, r.output
@@ -47,10 +51,10 @@ def errors(summary: dict, truth: dict) -> np.ndarray:
 def results(tmp_path_factory):
     cache = {}
 
-    def get(name):
-        if name not in cache:
-            cache[name] = run_set(name, tmp_path_factory.mktemp(name))
-        return cache[name]
+    def get(name, fit=""):
+        if (name, fit) not in cache:
+            cache[name, fit] = run_set(name, tmp_path_factory.mktemp(name), fit)
+        return cache[name, fit]
 
     return get
 
@@ -100,4 +104,26 @@ def test_two_lines_at_the_demos_pace_are_told_apart_within_their_band(results):
     for fit, true in zip(summary["keyframe_fit"], truth["frames"]):
         miss = np.abs(np.subtract(fit["pressures_pa"], true["pressures_pa"]))
         assert np.all(miss <= 2.0 * np.asarray(fit["pressure_std_pa"]) + 1.0), (fit["time_s"], miss, fit["pressure_std_pa"])
+    assert summary["keyframe_error_m"] < 0.003 * 0.112
+
+
+def test_two_lines_fitted_to_the_measured_points(results):
+    """The same photos with fit_to: points (the normal distance of the measured points to the model, not
+    the reconstructed nodes, whose place along the body is the extraction's arc-length labelling, up to
+    0.14 mm off): every photo within 1.2 % of the peak (measured 1.13 %, against 2.3 % for positions), the
+    body within 0.3 % of L of the photos (measured 0.12 %). Still above the issue's 1 %: at 640x480 the
+    photos' normal error (about 0.03 mm, 0.1 px) is what is left (docs/pressure.md, error budget)."""
+    summary, truth = results("pneunet_two_lines", "{fit_to: points}")
+    assert summary["pressure_method"] == "fit" and not summary["unreachable_keyframes"]
+    assert errors(summary, truth).max() < 0.012
+    assert summary["keyframe_error_m"] < 0.003 * 0.112
+
+
+def test_fast_two_groups_fitted_to_the_measured_points(results):
+    """pneunet_two_groups with fit_to: points: the last photo, taken in motion at the end of the schedule,
+    within 3 % of the peak (measured 2.6 %, against 8.7 % for positions), the others within 1 % (measured
+    0.8 %)."""
+    summary, truth = results("pneunet_two_groups", "{fit_to: points}")
+    e = errors(summary, truth)
+    assert e[:-1].max() < 0.01 and e[-1] < 0.03
     assert summary["keyframe_error_m"] < 0.003 * 0.112

@@ -37,6 +37,7 @@ from ..errors import ConvergenceError
 from ..integrate import DynamicSolution, GeneralizedAlpha, Loads, integrate, interpolate_rows
 from ..integrate.static import Equilibrium
 from .layout import PressureLayout
+from .observe import NodeTarget
 
 #: Default tolerance on a keyframe's RMS node misfit, as a fraction of L, above which the keyframe is
 #: reported unreachable (photos read to ~0.1-0.3 % of L; a misfit beyond 1 % is a shape the chambers
@@ -147,10 +148,14 @@ def quasi_static_fit(
     reachable_tol_m: float | None = None,
     max_iterations: int = 40,
     indices: NDArray | None = None,
+    observations: list | None = None,
 ) -> list[KeyframeFit]:
     """Per keyframe k, p_k = argmin |W (q_eq(p) - targets[k])| in the bounds (module docstring).
 
-    targets (n_k, n_dof): the photographed nodal coordinates; W (n_r, n_dof) the residual map.
+    targets (n_k, n_dof): the photographed nodal coordinates; W (n_r, n_dof) the residual map;
+    observations: one per keyframe (pipeline.pressure.observe, e.g. PointTarget for fit_to: points)
+    instead of W (q - targets[k]); the misfit is then the observation's own (its ``misfit`` if it
+    has one).
     """
     from scipy.optimize import least_squares
 
@@ -166,6 +171,7 @@ def quasi_static_fit(
     out = []
     for k, target in enumerate(np.asarray(targets, dtype=float)):
         state = {"q": guess, "p": None}
+        obs = NodeTarget(W, target) if observations is None else observations[k]
 
         def equilibrium(pp):
             if state["p"] is None or not np.array_equal(pp, state["p"]):
@@ -174,12 +180,12 @@ def quasi_static_fit(
             return state["q"]
 
         def fun(pp):
-            return W @ (equilibrium(pp) - target)
+            return obs.residual(equilibrium(pp))
 
         def jac(pp):
             q = equilibrium(pp)
             rhs = np.stack([K @ q for K in layout.matrices], axis=1)  # dQ/dp_ch = K_ch q
-            return W @ eq.sensitivity(q, pp, rhs)
+            return obs.jacobian(q) @ eq.sensitivity(q, pp, rhs)
 
         p0 = _interior(p, lo, hi, scale)
         try:
@@ -189,7 +195,7 @@ def quasi_static_fit(
             raise ConvergenceError(f"quasi-static pressure fit of keyframe {k} (t = {times_s[k]:.4g} s): {exc}") from None
         p = _snap_to_bounds(sol.x, lo, hi, scale, lambda pp: float(np.sum(fun(pp) ** 2)))
         q = equilibrium(p)
-        rms, worst = node_misfit(mesh, q, target, support_dofs)
+        rms, worst = obs.misfit(q) if hasattr(obs, "misfit") else node_misfit(mesh, q, target, support_dofs)
         reachable = rms <= tol
         note = ""
         if not reachable:
@@ -282,8 +288,12 @@ def dynamic_fit(
     max_iterations: int = 40,
     rho_inf: float = 0.5,
     damping: bool = True,
+    observations: list | None = None,
 ) -> ScheduleFit:
-    """The schedule p(t) whose pressure-only simulation passes through the keyframes (docstring)."""
+    """The schedule p(t) whose pressure-only simulation passes through the keyframes (docstring).
+
+    observations: one per keyframe (as in quasi_static_fit) instead of W (q - targets[k]).
+    """
     from scipy.optimize import least_squares
 
     mesh = model.mesh
@@ -338,17 +348,20 @@ def dynamic_fit(
         return rows[k_lo] * (1 - w_hi)[:, None] + rows[k_lo + 1] * w_hi[:, None] if rows.ndim == 2 else \
             rows[k_lo] * (1 - w_hi)[:, None, None] + rows[k_lo + 1] * w_hi[:, None, None]
 
+    obs = [NodeTarget(W, t) for t in targets] if observations is None else list(observations)
+
     def fun(theta):
         sim = simulate(theta, False)
-        q_key = at_keyframes(sim.q)[1:]
-        r_fit = np.einsum("rd,kd->kr", W, q_key - targets[1:]).ravel()
+        q_key = at_keyframes(sim.q)
+        r_fit = np.concatenate([obs[k].residual(q_key[k]) for k in range(1, len(obs))])
         r_smooth = (smooth_rows @ coefficients(theta).T).T.ravel()
         return np.r_[r_fit, r_smooth]
 
     def jac(theta):
         sim = simulate(theta, True)
-        S = at_keyframes(sim.sensitivity)[1:]  # (n_k - 1, n_dof, n_th)
-        J_fit = np.einsum("rd,kdm->krm", W, S).reshape(-1, theta.size)
+        q_key = at_keyframes(sim.q)
+        S = at_keyframes(sim.sensitivity)  # (n_k, n_dof, n_th)
+        J_fit = np.concatenate([obs[k].jacobian(q_key[k]) @ S[k] for k in range(1, len(obs))])
         J_smooth = np.zeros((n_ch * smooth_rows.shape[0], theta.size))
         for ch in range(n_ch):
             J_smooth[ch * smooth_rows.shape[0]:(ch + 1) * smooth_rows.shape[0], ch * free_b:(ch + 1) * free_b] = \
@@ -371,12 +384,12 @@ def dynamic_fit(
     except ConvergenceError as exc:
         raise ConvergenceError(f"dynamic pressure fit: a trial schedule could not be simulated ({exc})") from None
     sim = simulate(sol.x, False)
-    covariance = _schedule_covariance(sol.jac, sol.fun, W.shape[0], len(key_times_s) - 1)
+    covariance = _schedule_covariance(sol.jac, sol.fun, [o.n_rows for o in obs[1:]])
     return ScheduleFit(knots, coefficients(sol.x), at_keyframes(sim.q), sim, int(sol.nfev), float(sol.cost),
                        str(sol.message), covariance)
 
 
-def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: int, n_keyframes: int) -> NDArray | None:
+def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int]) -> NDArray | None:
     """Covariance of the schedule's coefficients: the classical s^2 (J^T J)^-1 plus the cluster-robust
     (sandwich) estimate with one cluster per keyframe, A^-1 (sum_k J_k^T r_k r_k^T J_k) A^-1 n_k / (n_k - 1),
     A = J^T J (J includes the curvature penalty rows, which act as the prior and are not a cluster).
@@ -387,7 +400,9 @@ def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: int, n_keyfr
     only that photo sees, is still 2-4 of these standard deviations off (docs/pressure.md): the error
     there is a bias of the extraction, which no residual statistics can see.
     """
-    n_fit = rows_per_keyframe * n_keyframes
+    n_keyframes = len(rows_per_keyframe)
+    ends = np.cumsum(rows_per_keyframe)
+    n_fit = int(ends[-1]) if n_keyframes else 0
     try:
         A_inv = np.linalg.pinv(J.T @ J, rcond=1e-12)
     except np.linalg.LinAlgError:
@@ -396,7 +411,7 @@ def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: int, n_keyfr
     classical = sigma2 * A_inv
     meat = np.zeros((J.shape[1], J.shape[1]))
     for k in range(n_keyframes):
-        rows = slice(k * rows_per_keyframe, (k + 1) * rows_per_keyframe)
+        rows = slice(int(ends[k] - rows_per_keyframe[k]), int(ends[k]))
         g = J[rows].T @ r[rows]
         meat += np.outer(g, g)
     sandwich = A_inv @ meat @ A_inv * (n_keyframes / max(n_keyframes - 1, 1))

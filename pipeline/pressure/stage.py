@@ -161,12 +161,16 @@ def _fit(model: BeamModel, support: NDArray, actuation: ActuationForces, layout:
     opts = _field(section, "fit")
     min_pa, max_pa, rate = _check_bounds(section)
     W = residual_map(mesh, support, float(_field(opts, "gradient_weight", 0.0)))
+    observations = None
     if _field(opts, "fit_to", "positions") == "points":
-        raise ValueError("pressure.fit.fit_to: points needs the point metric in shapes.json, which this "
-                         "version of msc reconstruct does not write; use fit_to: positions")
+        if len(keyframes.points) != len(keyframes.times_s):
+            raise ValueError("pressure.fit.fit_to: points needs the measured points in the shapes file "
+                             "(frames[k].points, written by msc reconstruct); this one has none: re-run msc "
+                             "reconstruct, or use fit_to: positions")
+        observations = point_targets(mesh, keyframes)
     static = quasi_static_fit(model, support, layout, keyframes.q, keyframes.times_s, W, min_pa, max_pa,
                               _field(opts, "reachable_tolerance_m"), int(_field(opts, "max_iterations", 40)),
-                              keyframes.frames)
+                              keyframes.frames, observations)
     for f in static:
         recorder.values("pressure/keyframe_fit", f.summary(), time_s=f.time_s)
     info: dict[str, Any] = {"dynamic": False}
@@ -174,8 +178,8 @@ def _fit(model: BeamModel, support: NDArray, actuation: ActuationForces, layout:
     report = [f.summary() for f in static]
     if bool(_field(opts, "dynamic", True)) and len(keyframes.times_s) >= 2:
         sched = dynamic_fit(model, support, layout, keyframes.times_s, keyframes.q, W, static, step_s, min_pa, max_pa,
-                            int(_field(opts, "knots_per_interval", 3)), float(_field(opts, "smoothness", 1e-3)),
-                            int(_field(opts, "max_iterations", 40)), rho_inf, damping)
+                            int(_field(opts, "knots_per_interval", 3)), _smoothness(opts),
+                            int(_field(opts, "max_iterations", 40)), rho_inf, damping, observations)
         p = sched.pressures(times)
         start = sched.simulation.q[0]
         info = {"dynamic": True, "evaluations": sched.iterations, "cost": sched.cost, "message": sched.message,
@@ -186,7 +190,8 @@ def _fit(model: BeamModel, support: NDArray, actuation: ActuationForces, layout:
             else float(_field(opts, "reachable_tolerance_m"))
         p_key, p_std = sched.pressures(keyframes.times_s), sched.pressure_std(keyframes.times_s)
         for k, row in enumerate(report):
-            rms, worst = node_misfit(mesh, sched.keyframe_q[k], keyframes.q[k], support)
+            rms, worst = node_misfit(mesh, sched.keyframe_q[k], keyframes.q[k], support) if observations is None \
+                else observations[k].misfit(sched.keyframe_q[k])
             row.update(quasi_static_pressures_pa=row["pressures_pa"], quasi_static_rms_mm=row["rms_mm"],
                        pressures_pa=[float(x) for x in p_key[k]], pressure_std_pa=[float(x) for x in p_std[k]],
                        rms_mm=1e3 * rms, max_mm=1e3 * worst, reachable=bool(rms <= tol))
@@ -201,6 +206,26 @@ def _fit(model: BeamModel, support: NDArray, actuation: ActuationForces, layout:
     p = np.clip(p, lo, hi)
     return p, dict(residual=np.zeros(0), residual_rms=math.nan, free_pressures_pa=p.copy(), weighting="fit",
                    method="fit", keyframes=report, fit_info=info), start
+
+
+#: Default curvature penalty of the dynamic fit per fit_to. pneunet_two_lines (640x480 photos), worst
+#: keyframe in % of the peak at 1e-3 / 1e-5: positions 2.3 / 4.2 (the labelling's tangential noise
+#: needs the prior), points 3.9 / 1.1 (at 1e-3 the prior's own bias, 2.5 % on exact shapes, dominates).
+DEFAULT_SMOOTHNESS = {"positions": 1e-3, "points": 1e-5}
+
+
+def _smoothness(opts) -> float:
+    value = _field(opts, "smoothness")
+    return DEFAULT_SMOOTHNESS[_field(opts, "fit_to", "positions")] if value is None else float(value)
+
+
+def point_targets(mesh, keyframes: Keyframes) -> list:
+    """fit_to: points: per keyframe a PointTarget of its measured points, the tip from its nodes (the
+    reconstruction's free end, which the end face fixes along the body)."""
+    from .observe import PointTarget
+
+    return [PointTarget(mesh, pts[:, 2:4], pts[:, 0], pts[:, 1], pts[:, 4], q[mesh.n_dof - 6:mesh.n_dof - 4])
+            for pts, q in zip(keyframes.points, np.asarray(keyframes.q, float))]
 
 
 def pressure_stage(

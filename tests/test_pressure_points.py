@@ -1,0 +1,127 @@
+"""fit_to: points (pipeline/pressure/observe.py): the normal distance of measured points to the model's
+material lines, its exact Jacobian (finite differences), the pressures of exact static shapes from points
+alone, and the points in shapes.json (written by msc reconstruct, read back, refused when missing)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from msc.cli.main import app
+from msc.pipeline.ancf import position_at
+from msc.pipeline.integrate import solve_static
+from msc.pipeline.pressure.fit import quasi_static_fit, residual_map
+from msc.pipeline.pressure.observe import PointTarget, foot_points
+from msc.pipeline.shapes_io import InputFileError, read_frame_points
+
+from test_pressure_fit import L, setup
+
+ROOT = Path(__file__).resolve().parents[1]
+runner = CliRunner(env={"COLUMNS": "200"})
+
+
+def measured_points(mesh, q, n: int = 200, seed: int = 3, slide_m: float = 0.0):
+    """Points on the body of q at random (x1, x2), labelled x1 + slide_m * sin(...) (a wrong arc-length
+    labelling, which the point residual must not see) -> (X (n, 2), labels x1 (n,), x2 (n,), weights (n,))."""
+    rng = np.random.default_rng(seed)
+    x1 = rng.uniform(0.0, mesh.length_m, n)
+    x2 = rng.uniform(-0.45 * mesh.height_m, 0.45 * mesh.height_m, n)
+    X = position_at(mesh, q, x1, x2)
+    labels = np.clip(x1 + slide_m * np.sin(np.pi * x1 / mesh.length_m), 0.0, mesh.length_m)
+    return X, labels, x2, rng.uniform(0.5, 1.5, n)
+
+
+def test_point_residual_jacobian_matches_finite_differences():
+    """d residual / dq = -w n^T S(x1*, x2) (the foot point's motion drops out): central differences of the
+    whole residual, foot points recomputed, agree to 1e-6 relative."""
+    mesh, model, layout, fixed = setup("two")
+    q0 = solve_static(model, fixed, pressures_pa=np.array([1.5e5, 8e4]), chamber_blocks=layout.element_blocks).q
+    X, x1, x2, w = measured_points(mesh, q0, 120)
+    rng = np.random.default_rng(7)
+    X = X + rng.normal(0.0, 5e-5, X.shape)  # off the body: non-zero distances
+    obs = PointTarget(mesh, X, x1, x2, w, q0[-6:-4] + 1e-4)
+    q = q0 + rng.normal(0.0, 1e-5, q0.shape)
+    J = obs.jacobian(q)
+    h = 1e-7
+    fd = np.stack([(obs.residual(q + h * e) - obs.residual(q - h * e)) / (2 * h) for e in np.eye(len(q))], 1)
+    assert J.shape == fd.shape == (len(X) + 2, mesh.n_dof)
+    assert np.abs(J - fd).max() <= 1e-6 * np.abs(fd).max()
+
+
+def test_foot_points_are_the_closest_points_of_the_material_line():
+    mesh, model, layout, fixed = setup("two")
+    q = solve_static(model, fixed, pressures_pa=np.array([2e5, 1e5]), chamber_blocks=layout.element_blocks).q
+    X, x1, x2, _ = measured_points(mesh, q, 50, slide_m=0.002)
+    found = foot_points(mesh, q, X, x1, x2)
+    exact = measured_points(mesh, q, 50)[1]
+    assert np.abs(found - exact).max() < 1e-9
+
+
+def test_pressures_of_exact_shapes_from_wrongly_labelled_points():
+    """Points of static equilibria of two chamber groups, labelled along the body up to 2 mm wrong (a
+    labelling that the positions fit would read as a shape): fit_to points gives the pressures back to
+    1e-6 relative, with a ~zero misfit."""
+    mesh, model, layout, fixed = setup("two")
+    truth = np.array([[0.0, 0.0], [1.2e5, 9e4], [2.5e5, 1.5e5]])
+    targets = np.array([solve_static(model, fixed, pressures_pa=p, chamber_blocks=layout.element_blocks).q for p in truth])
+    obs = []
+    for q in targets:
+        X, x1, x2, w = measured_points(mesh, q, 200, slide_m=0.002)
+        obs.append(PointTarget(mesh, X, x1, x2, w, q[-6:-4]))
+    fits = quasi_static_fit(model, fixed, layout, targets, np.arange(3.0), residual_map(mesh, fixed), 0.0, 5e5,
+                            observations=obs)
+    got = np.array([f.pressures_pa for f in fits])
+    assert np.abs(got - truth).max() <= 1e-6 * np.abs(truth).max()
+    assert all(f.reachable and f.rms_m < 1e-9 for f in fits)
+
+
+@pytest.fixture(scope="module")
+def reconstructed(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("points")
+    r = runner.invoke(app, ["reconstruct", str(ROOT / "sample_images" / "pneunet_static"), "--length", "0.112",
+                            "--elements", "8", "--out", str(folder / "shapes.json"), "--no-log", "-q"])
+    assert r.exit_code == 0, r.output
+    return folder / "shapes.json"
+
+
+def test_reconstruct_writes_a_sample_of_the_measured_points(reconstructed):
+    """At most 24 points per element and frame, inside the straight body of the reconstruction's height
+    (the labels x2 are the photo's: normal offset over the local thickness times that height)."""
+    points = read_frame_points(reconstructed)
+    height = json.loads(reconstructed.read_text())["mesh"]["height_m"]
+    assert points is not None and len(points) == 8
+    for table in points:
+        assert 8 <= len(table) <= 24 * 8 and np.all(table[:, 4] > 0)
+        assert np.all((table[:, 0] >= 0) & (table[:, 0] <= L)) and np.all(np.abs(table[:, 1]) <= height / 2 + 1e-9)
+
+
+def test_bad_points_are_named(reconstructed, tmp_path):
+    doc = json.loads(reconstructed.read_text())
+    doc["frames"][2]["points"]["weight"][0] = -1.0
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(InputFileError, match=r"frames\[2\]\.points\.weight must be positive"):
+        read_frame_points(bad)
+    del doc["frames"][1]["points"]
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(InputFileError, match=r"frames\[1\]\.points is missing"):
+        read_frame_points(bad)
+
+
+def test_fit_to_points_without_points_is_one_line_and_exit_1(reconstructed, tmp_path):
+    doc = json.loads(reconstructed.read_text())
+    for frame in doc["frames"]:
+        del frame["points"]
+    (tmp_path / "shapes.json").write_text(json.dumps(doc))
+    plan = (ROOT / "sample_images" / "pneunet_static" / "plan.yaml").read_text()
+    plan = plan.replace("elements: 16", "elements: 8").replace("fit: {dynamic: false}", "fit: {dynamic: false, fit_to: points}")
+    assert "fit_to: points" in plan
+    (tmp_path / "plan.yaml").write_text(plan)
+    r = runner.invoke(app, ["control", str(tmp_path / "plan.yaml"), "--out", str(tmp_path / "run"), "--no-log", "-q"])
+    assert r.exit_code == 1, r.output
+    lines = [line for line in r.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and "fit_to: points needs the measured points" in lines[0] and "Traceback" not in r.output
