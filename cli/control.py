@@ -29,6 +29,17 @@ def _open_recorder(no_log: bool, out_dir: Path, plan_path: Path, info: dict):
     return open_recorders(out_dir, plan_path, info=info)
 
 
+def _figure_process(fmt: str):
+    """The process that draws the run's figures (``pipeline.figure_process``), or none without figures."""
+    from contextlib import nullcontext
+
+    if fmt == "none":
+        return nullcontext(None)
+    from msc.pipeline.figure_process import FigureProcess
+
+    return FigureProcess()
+
+
 def _fmt(v) -> str:
     if v is None:
         return "-"
@@ -65,7 +76,7 @@ def control(
     from contextlib import nullcontext
 
     from msc.pipeline.errors import ConvergenceError
-    from msc.pipeline.plan import PlanError, load_plan, plan_inputs
+    from msc.pipeline.plan import PlanError, figure_format, load_plan, plan_inputs
 
     check_quiet_verbose(quiet, verbose)
     try:
@@ -89,19 +100,24 @@ def control(
         fail(f"cannot create the run folder {out}: {exc.strerror or exc}")
     code = None
     recorder = None
+    fmt = figure_format(plan, None if figures is None else figures.value)
     try:
-        from msc.pipeline import run as run_module
-        from msc.pipeline.record_files import new_run_id, provenance
+        # the figures are drawn by a second process (started first: it imports matplotlib while this one
+        # loads the solvers), on the other core, beside the pressure stage, the logs and the tables; leaving
+        # the block on an error or a stop signal ends it before the run folder is filed away
+        with _figure_process(fmt) as figure_process:
+            from msc.pipeline import run as run_module
+            from msc.pipeline.record_files import new_run_id, provenance
 
-        # a missing input is reported by the stage that reads it, with what to do; hash only what exists
-        inputs = [Path(p) for p in plan_inputs(plan).values() if Path(p).is_file()]
-        info = provenance(plan_path, inputs, run_id=new_run_id(), relative_to=out)
-        with Progress(quiet) as progress:
-            recorder = _open_recorder(no_log, staged.path, plan_path, info)
-            context = recorder if hasattr(recorder, "__enter__") else nullcontext(recorder)
-            with context as rec:
-                result = run_module.run_plan(plan, staged.path, rec if rec is not None else recorder, progress,
-                                             figures=None if figures is None else figures.value, provenance=info)
+            # a missing input is reported by the stage that reads it, with what to do; hash only what exists
+            inputs = [Path(p) for p in plan_inputs(plan).values() if Path(p).is_file()]
+            info = provenance(plan_path, inputs, run_id=new_run_id(), relative_to=out)
+            with Progress(quiet) as progress:
+                recorder = _open_recorder(no_log, staged.path, plan_path, info)
+                context = recorder if hasattr(recorder, "__enter__") else nullcontext(recorder)
+                with context as rec:
+                    result = run_module.run_plan(plan, staged.path, rec if rec is not None else recorder, progress,
+                                                 figures=fmt, provenance=info, figure_process=figure_process)
         recorder = None  # closed by its with block
         staged.commit()
     except Interrupted:

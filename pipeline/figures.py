@@ -6,13 +6,25 @@ text measuring took 0.15 s of the 0.2 s per figure), one unit per axis (panels w
 two units), and one caption line in its title. PNGs are drawn on the Agg canvas in the caller's thread
 and encoded (zlib, which releases the GIL: 0.05 s of the 0.09 s per 300 dpi figure) and written on a
 background thread, so encoding overlaps the next figure.
+
+A run can also hand its figures to another process (``pipeline.figure_process``), which draws them on
+the machine's other core while this one writes the logs and tables: inside ``background(process)``, a
+``FigureWriter``'s with block turns each plot function's call into a ``Deferred`` recipe (the function's
+name and arguments) that ``save`` sends to that process; ``process.wait()`` returns when every file is
+written (and raises the first error, as drawing them here would have). Outside such a block the plot
+functions build and return matplotlib Figures as always.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections.abc import Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
+from contextvars import ContextVar
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -25,6 +37,64 @@ FORMATS = ("png", "svg", "pdf")
 PNG_DPI = 300
 #: A log axis shows at most this many decades below the data's maximum (no empty decades of floor).
 LOG_DECADES = 6
+
+
+#: The process that FigureWriters made inside ``background(process)`` send their figures to.
+_PROCESS: ContextVar[Any] = ContextVar("msc_figure_process", default=None)
+#: True inside the with block of a FigureWriter that sends its figures away: plot functions return recipes.
+_DEFERRING: ContextVar[bool] = ContextVar("msc_figures_deferred", default=False)
+
+
+@dataclass(frozen=True)
+class Deferred:
+    """A figure to be drawn: the plot function of this module by name, and its arguments (picklable)."""
+
+    function: str
+    args: tuple = ()
+    kwargs: dict = field(default_factory=dict)
+
+    def build(self):
+        """The matplotlib Figure, drawn here (whatever the context)."""
+        return _PLOTS[self.function](*self.args, **self.kwargs)
+
+
+#: The undecorated plot functions by name (what a Deferred may name).
+_PLOTS: dict[str, Any] = {}
+
+
+def _plot(func):
+    """A plot function: builds a Figure, or, inside a FigureWriter that sends its figures to another
+    process, returns the Deferred recipe of the same call."""
+    _PLOTS[func.__name__] = func
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        if _DEFERRING.get():
+            return Deferred(func.__name__, args, kwargs)
+        return func(*args, **kwargs)
+
+    return wrapper
+
+
+@contextmanager
+def background(process) -> Iterator[Any]:
+    """FigureWriters made inside send their figures to ``process`` (a ``figure_process.FigureProcess``;
+    None: drawn here as usual). The caller waits for them with ``process.wait()``."""
+    token = _PROCESS.set(process)
+    try:
+        yield process
+    finally:
+        _PROCESS.reset(token)
+
+
+def preload() -> None:
+    """Import what drawing a figure needs (matplotlib's Figure and Agg canvas, PIL, the element's
+    outlines), ahead of the first figure: a figure process does this while the run computes."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: F401
+    from matplotlib.figure import Figure  # noqa: F401
+    from PIL import Image  # noqa: F401
+
+    from .ancf import forces  # noqa: F401
 
 
 def _figure(width_in: float, height_in: float, rows: int = 1):
@@ -44,18 +114,31 @@ class FigureWriter:
 
     ``save(fig, stem)`` returns the file's path at once; ``close()`` (the end of the with block) waits
     for the background PNG encodes and raises the first error, so every file exists and is whole
-    (written atomically) when it returns.
+    (written atomically) when it returns. Made inside ``background(process)``, the with block sends
+    the figures to that process instead (``fig`` is then a ``Deferred``), and ``process.wait()`` is
+    what waits for them.
     """
 
     def __init__(self, out_dir: Path, fmt: str = "png") -> None:
         if fmt not in FORMATS:
             raise ValueError(f"figure format must be one of {', '.join(FORMATS)}, got {fmt!r}")
         self.out_dir, self.fmt = Path(out_dir), fmt
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="msc-figures") if fmt == "png" else None
+        self._process = _PROCESS.get()
+        self._pool = None
+        if fmt == "png" and self._process is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="msc-figures")
         self._jobs: list[Future] = []
+        self._token = None
 
     def save(self, fig, stem: str) -> Path:
         path = self.out_dir / f"{stem}.{self.fmt}"
+        if isinstance(fig, Deferred):
+            if self._process is not None:
+                self._process.submit(path, self.fmt, fig)
+                return path
+            fig = fig.build()
+        if self._pool is None and self.fmt == "png":  # a Figure given to a writer whose PNGs go elsewhere
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="msc-figures")
         if self._pool is None:
             with atomic_path(path, suffix="." + self.fmt) as tmp:
                 fig.savefig(tmp, format=self.fmt)
@@ -70,6 +153,9 @@ class FigureWriter:
         return path
 
     def close(self) -> None:
+        if self._token is not None:
+            _DEFERRING.reset(self._token)
+            self._token = None
         if self._pool is None:
             return
         try:
@@ -80,6 +166,8 @@ class FigureWriter:
             self._pool = None
 
     def __enter__(self) -> "FigureWriter":
+        if self._process is not None:
+            self._token = _DEFERRING.set(True)
         return self
 
     def __exit__(self, *exc) -> None:
@@ -103,6 +191,7 @@ def _log_limits(ax, values: np.ndarray) -> None:
 
 
 # --- the run: motion, gradients, forces, tracking --------------------------------------------------
+@_plot
 def node_displacements(mesh: Mesh, times_s, q, fwd_times_s=None, fwd_q=None, n_snapshots: int = 6):
     """Centreline and nodes at several times, inverse (solid) and forward (dashed): like Fig. 7."""
     fig, (ax,) = _figure(6, 5)
@@ -129,6 +218,7 @@ def node_displacements(mesh: Mesh, times_s, q, fwd_times_s=None, fwd_q=None, n_s
     return fig
 
 
+@_plot
 def gradient_norms(which: str, times_s, q, fwd_times_s=None, fwd_q=None, nodes=(5, 9)):
     """|r_x| or |r_y| at the given (1-based) nodes, inverse vs forward: like Figs. 8-11, 15, 18."""
     off = {"r_x": 2, "r_y": 4}[which]
@@ -149,6 +239,7 @@ def gradient_norms(which: str, times_s, q, fwd_times_s=None, fwd_q=None, nodes=(
     return fig
 
 
+@_plot
 def final_shape(mesh: Mesh, q0, q_end, fwd_q_end=None):
     """Initial and final body outlines: like Figs. 12, 16, 19."""
     fig, (ax,) = _figure(6, 5)
@@ -166,6 +257,7 @@ def final_shape(mesh: Mesh, q0, q_end, fwd_q_end=None):
     return fig
 
 
+@_plot
 def node_forces(times_s, actuation, node: int = 5):
     """The six generalized actuation forces of one (1-based) node over time, like Fig. 22: the two
     position forces (N) above, the four gradient forces (N m) below."""
@@ -185,6 +277,7 @@ def node_forces(times_s, actuation, node: int = 5):
     return fig
 
 
+@_plot
 def tracking_error(times_s, position_error_m):
     """Max node position error of the forward check over time (mm, log axis over the data's range)."""
     fig, (ax,) = _figure(6, 3)
@@ -199,6 +292,7 @@ def tracking_error(times_s, position_error_m):
 
 
 # --- the pressure stage ------------------------------------------------------------------------------
+@_plot
 def pressure_schedule(times_s, pressures_pa, channel_names: Sequence[str], bounds: dict, mode: str):
     """Channel pressures (kPa) over time with the bounds."""
     fig, (ax,) = _figure(7, 4)
@@ -217,6 +311,7 @@ def pressure_schedule(times_s, pressures_pa, channel_names: Sequence[str], bound
     return fig
 
 
+@_plot
 def series_plot(times_s, values, ylabel: str, title: str, labels: Sequence[str] | None = None, scale: float = 1.0):
     """One quantity (one unit) over time: values (n_t,) or (n_t, m), multiplied by scale."""
     fig, (ax,) = _figure(7, 3.5)
@@ -233,6 +328,7 @@ def series_plot(times_s, values, ylabel: str, title: str, labels: Sequence[str] 
 
 
 # --- calibration -------------------------------------------------------------------------------------
+@_plot
 def calibration_curve(curve: dict, title: str, pressure_label: str = "pressure (kPa, gauge)"):
     """Measured and predicted response against pressure (one panel per component, one unit each), with
     the 95 % band of the prediction. curve: the ``curve`` of a Calibration (pressure_pa, values,
@@ -262,6 +358,7 @@ def calibration_curve(curve: dict, title: str, pressure_label: str = "pressure (
 
 
 # --- sweeps (msc sweep --uncertainty) ----------------------------------------------------------------
+@_plot
 def pressure_band(times_s, median_pa, p05_pa, p95_pa, channel_names: Sequence[str], nominal_pa=None,
                   n_samples: int | None = None):
     """A sweep's pressure schedules per channel (kPa): the 5-95 % band of the samples, their median and

@@ -528,6 +528,14 @@ def load_plan(path: str | Path) -> Plan:
     return parse_plan(text, path)
 
 
+def figure_format(plan: Plan, figures: str | None) -> str:
+    """The format of a run's figures: ``figures`` when given ("png", "svg", "pdf" or "none"), else the
+    plan's output.figures, or "none" when output.plots is false."""
+    if figures is None:
+        return plan.output.figures if plan.output.plots else "none"
+    return figures
+
+
 def plan_inputs(plan: Plan) -> dict[str, Any]:
     """Files a plan reads besides itself (for provenance logs)."""
     out = {}

@@ -33,7 +33,7 @@ from .dynamics import (
     free_equation_residual,
     inverse_dynamics,
 )
-from .plan import Plan, memory_problem
+from .plan import Plan, figure_format, memory_problem
 from .record import NULL_RECORDER
 from .trajectory import (COMPONENT_NAMES, build_constraints, build_mesh, check_supports_allow, plan_gravity,
                          support_dofs_of)
@@ -85,17 +85,24 @@ def sample_times(duration_s: float, interval_s: float) -> np.ndarray:
 
 
 def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | None = None,
-             figures: str | None = None, provenance: dict | None = None) -> RunResult:
+             figures: str | None = None, provenance: dict | None = None, figure_process=None) -> RunResult:
     """Build the body, the constraints, solve the inverse dynamics, check forward, write the outputs.
 
     figures: "png", "svg", "pdf" or "none" (default: plan.output.figures, or none when plan.output.plots
     is false). provenance: ``pipeline.record_files.provenance(...)`` records of this run (run id, plan
     and input hashes; the logs' own when the recorder came from ``open_recorders``), for summary.json
-    and pressure.json; made here from the plan's inputs when neither gives them.
+    and pressure.json; made here from the plan's inputs when neither gives them. figure_process: a
+    ``figure_process.FigureProcess`` that draws the figures beside the rest of the run (they are all
+    written when run_plan returns, as without it).
     """
     out_dir = Path(out_dir)
-    if figures is None:
-        figures = plan.output.figures if plan.output.plots else "none"
+    figures = figure_format(plan, figures)
+    if figures == "none":
+        figure_process = None
+    if figure_process is not None:
+        from .figures import background
+    else:
+        background = nullcontext
     out_dir.mkdir(parents=True, exist_ok=True)
     seconds: dict[str, float] = {}
 
@@ -206,6 +213,11 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
                 recorder.series("forward/gradient_error", tracking.times_s, tracking.gradient_error,
                                 [f"node{n + 1}" for n in range(mesh.n_nodes)])
 
+    figure_files = None
+    if figure_process is not None:  # the run's figures need only the motion: drawn beside the pressure stage
+        with background(figure_process):
+            figure_files = _write_figures(out_dir, mesh, actuation, tracking, figures)
+
     run_info = _run_info(plan, out_dir, recorder, provenance)
     summary: dict[str, Any] = {
         **run_info,
@@ -248,12 +260,15 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
                 forward_dt_s=plan.solver.forward_time_step_s or plan.solver.time_step_s, rho_inf=plan.solver.rho_inf,
                 method=plan.pressure_method, keyframes=constraints.keyframes,
             )
-            summary.update(write_pressure_outputs(pressure, out_dir, figures=figures, provenance=run_info))
+            with background(figure_process):
+                summary.update(write_pressure_outputs(pressure, out_dir, figures=figures, provenance=run_info))
             extras["pressure"] = pressure
 
     # --- outputs ---------------------------------------------------------------------------------
     with stage("outputs"):
-        files = _write_outputs(plan, out_dir, mesh, actuation, tracking, figures)
+        files = _write_outputs(plan, out_dir, mesh, actuation, tracking, figures, figure_files)
+        if figure_process is not None:  # the figures drawn beside the rest: every file is there from here on
+            figure_process.wait()
     summary["stage_seconds"] = {k: round(v, 6) for k, v in seconds.items()}
     summary = clean_numbers(summary)
     atomic.write_text(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
@@ -297,8 +312,13 @@ def _log_inverse(recorder, mesh, actuation: ActuationForces, violations) -> None
         recorder.points("inverse/nodes", actuation.q[k].reshape(-1, 6)[:, :2], time_s=float(t[k]))
 
 
-def _write_outputs(plan: Plan, out_dir: Path, mesh, actuation: ActuationForces, tracking, figures: str) -> tuple[str, ...]:
+def _write_outputs(plan: Plan, out_dir: Path, mesh, actuation: ActuationForces, tracking, figures: str,
+                   figure_files: list[str] | None = None) -> tuple[str, ...]:
+    """timeseries.npz, the CSVs and the figures (``figure_files``: the names of those already handed to
+    a figure process)."""
     t = actuation.times_s
+    if figure_files is None:
+        figure_files = _write_figures(out_dir, mesh, actuation, tracking, figures)
     files = []
     arrays = dict(
         times_s=t, q=actuation.q, qdot=actuation.qdot, qddot=actuation.qddot,
@@ -321,22 +341,27 @@ def _write_outputs(plan: Plan, out_dir: Path, mesh, actuation: ActuationForces, 
         header = ["time_s"] + [f"node{d // 6 + 1}_{COMPONENT_NAMES[d % 6]}_{units[d % 6]}" for d in range(mesh.n_dof)]
         _write_csv(out_dir / "nodes.csv", header, np.column_stack([t, actuation.q]))
         files += ["actuation.csv", "nodes.csv"]
-    if figures != "none":
-        from . import figures as fg
+    return tuple(files + figure_files)
 
-        ft = None if tracking is None else tracking.times_s
-        fq = None if tracking is None else tracking.q
-        node = min(5, mesh.n_nodes)
-        with fg.FigureWriter(out_dir, figures) as writer:
-            made = [
-                writer.save(fg.node_displacements(mesh, t, actuation.q, ft, fq), "displacements"),
-                writer.save(fg.gradient_norms("r_x", t, actuation.q, ft, fq), "norm_r_x"),
-                writer.save(fg.gradient_norms("r_y", t, actuation.q, ft, fq), "norm_r_y"),
-                writer.save(fg.final_shape(mesh, actuation.q[0], actuation.q[-1], None if fq is None else fq[-1]),
-                            "final_shape"),
-                writer.save(fg.node_forces(t, actuation.actuation, node), f"forces_node{node}"),
-            ]
-            if tracking is not None:
-                made.append(writer.save(fg.tracking_error(tracking.times_s, tracking.position_error_m), "tracking_error"))
-        files += [f.name for f in made]
-    return tuple(files)
+
+def _write_figures(out_dir: Path, mesh, actuation: ActuationForces, tracking, figures: str) -> list[str]:
+    if figures == "none":
+        return []
+    from . import figures as fg
+
+    t = actuation.times_s
+    ft = None if tracking is None else tracking.times_s
+    fq = None if tracking is None else tracking.q
+    node = min(5, mesh.n_nodes)
+    with fg.FigureWriter(out_dir, figures) as writer:
+        made = [
+            writer.save(fg.node_displacements(mesh, t, actuation.q, ft, fq), "displacements"),
+            writer.save(fg.gradient_norms("r_x", t, actuation.q, ft, fq), "norm_r_x"),
+            writer.save(fg.gradient_norms("r_y", t, actuation.q, ft, fq), "norm_r_y"),
+            writer.save(fg.final_shape(mesh, actuation.q[0], actuation.q[-1], None if fq is None else fq[-1]),
+                        "final_shape"),
+            writer.save(fg.node_forces(t, actuation.actuation, node), f"forces_node{node}"),
+        ]
+        if tracking is not None:
+            made.append(writer.save(fg.tracking_error(tracking.times_s, tracking.position_error_m), "tracking_error"))
+    return [f.name for f in made]

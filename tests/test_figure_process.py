@@ -1,0 +1,70 @@
+"""Figures drawn by a second process (pipeline.figure_process): the same files as drawn here, its errors
+raised here, the figures it did not draw drawn here, and it ends with a failed block."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+from msc.pipeline import figures as fg
+from msc.pipeline.figure_process import FigureProcess
+
+
+def _draw(folder, fmt="png"):
+    t = np.linspace(0.0, 1.0, 201)
+    with fg.FigureWriter(folder, fmt) as writer:
+        return [writer.save(fg.series_plot(t, np.sin(7 * t), "y (-)", "a series"), "series"),
+                writer.save(fg.tracking_error(t, np.abs(np.cos(3 * t))[:, None] * 1e-4), "tracking")]
+
+
+def _pixels(path):
+    from PIL import Image
+
+    return np.asarray(Image.open(path))
+
+
+def test_the_figure_process_writes_the_same_files(tmp_path):
+    here, there = tmp_path / "here", tmp_path / "there"
+    here.mkdir()
+    there.mkdir()
+    _draw(here)
+    with FigureProcess() as process, fg.background(process):
+        paths = _draw(there)
+        assert all(isinstance(p, type(here)) for p in paths)
+        assert process.wait() == [p.absolute() for p in paths]
+    for name in ("series.png", "tracking.png"):
+        assert np.array_equal(_pixels(here / name), _pixels(there / name))
+    assert sorted(p.name for p in there.iterdir()) == ["series.png", "tracking.png"]  # no temporary file left
+
+
+def test_plot_functions_return_figures_outside_a_sending_writer(tmp_path):
+    with FigureProcess() as process:
+        with fg.background(process):  # a figure made outside a FigureWriter's block is a Figure
+            assert isinstance(fg.series_plot([0.0, 1.0], [0.0, 1.0], "y", "t"), Figure)
+        with fg.FigureWriter(tmp_path, "png"):  # a writer made outside background() draws here
+            assert isinstance(fg.series_plot([0.0, 1.0], [0.0, 1.0], "y", "t"), Figure)
+
+
+def test_an_error_of_the_figure_process_is_raised_here(tmp_path):
+    with FigureProcess() as process, fg.background(process):
+        _draw(tmp_path / "missing" / "folder")
+        with pytest.raises(FileNotFoundError):
+            process.wait()
+
+
+def test_figures_the_process_did_not_draw_are_drawn_here(tmp_path):
+    with FigureProcess() as process, fg.background(process):
+        process._proc.kill()  # the process dies (or could not be started)
+        process._proc.wait()
+        paths = _draw(tmp_path, "svg")
+        process.wait()
+    assert all(p.is_file() and p.stat().st_size > 0 for p in paths)
+
+
+def test_a_failed_block_ends_the_figure_process():
+    with pytest.raises(RuntimeError):
+        with FigureProcess() as process:
+            child = process._proc
+            raise RuntimeError("the run failed")
+    assert child.poll() is not None
