@@ -227,6 +227,19 @@ def _dumps(obj: Any) -> bytes:
     return json.dumps(obj, default=_json_default, separators=(",", ":"), allow_nan=True).encode()
 
 
+_ROWS_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=True)
+
+
+def _json_rows(a: np.ndarray) -> list[str]:
+    """The JSON text of each element (1-D) or of each row's numbers without brackets (2-D) of a float
+    array: what json.dumps writes for them (repr floats, NaN, Infinity), in one encoder call."""
+    if a.ndim == 1:
+        return _ROWS_ENCODER.encode(a.tolist())[1:-1].split(",") if len(a) else []
+    if a.shape[1] == 0:
+        return [""] * len(a)
+    return _ROWS_ENCODER.encode(a.tolist())[2:-2].split("],[") if len(a) else []
+
+
 def _stamp(time_s: float | None) -> dict:
     ns = _ns(time_s)
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
@@ -351,12 +364,14 @@ class McapRecorder(_StageTimer):
             meta["names"] = json.dumps(list(names))
         cid = self._channel(self._topic(path), "msc.Series", meta)
         n = t.shape[0]
-        key = "value" if v.ndim == 1 else "values"
-        vs = v.tolist()
-        ts = t.tolist()
-        for i in range(n):  # one message per sample: Foxglove plots /path.values[k] over log_time
-            body = _dumps({"time_s": ts[i], key: vs[i], "sample": i, "count": n})
-            self._write(cid, _ns(ts[i]), body)
+        # one message per sample (Foxglove plots /path.values[k] over log_time), the bytes of
+        # _dumps({"time_s", "value" | "values", "sample", "count"}); the numbers of all samples are
+        # formatted in one call of the JSON encoder (the per-message dumps took 0.1 s per 10 000 samples)
+        ts, vs = _json_rows(t), _json_rows(v)
+        times_ns = np.where(np.isfinite(t), np.round(np.where(np.isfinite(t), t, 0.0) * 1e9), 0.0).clip(0.0)
+        head, tail = ('"value":', "") if v.ndim == 1 else ('"values":[', "]")
+        for i, ns in enumerate(times_ns.astype(np.int64).tolist()):
+            self._write(cid, ns, f'{{"time_s":{ts[i]},{head}{vs[i]}{tail},"sample":{i},"count":{n}}}'.encode())
 
     def points(self, path, points, *, time_s=None, frame=None):
         cid = self._channel(self._topic(path), "msc.Points2D")

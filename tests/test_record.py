@@ -267,3 +267,27 @@ def test_a_stopped_run_keeps_its_mcap_and_drops_the_in_memory_rrd(tmp_path):
             rec.series("pressure/shared", series, series)
             raise RuntimeError("a bug")
     assert (tmp_path / "failed" / "run.rrd").is_file() and (tmp_path / "failed" / "run.mcap").is_file()
+
+
+def test_series_messages_are_the_json_of_each_sample(tmp_path):
+    """The series bodies, formatted for all samples at once, are byte for byte json.dumps of each sample's
+    record (NaN, infinities, -0.0, 1-D and 2-D, no channels), with its log time."""
+    import json as _json
+
+    from msc.pipeline.record_mcap import McapRecorder, _dumps, _ns, read_mcap
+
+    t = np.array([0.0, 1e-4, 0.1 + 0.2, 1e7 + 1e-3, 5e-324, 2.5e-9])
+    v = np.array([[1.0, -0.0], [np.nan, np.inf], [-np.inf, 1e-300], [3.14159, 2.0 ** 60], [7.0, -8.5], [0.5, 1e22]])
+    rec = McapRecorder(tmp_path / "s.mcap")
+    rec.series("a/two", t, v, ["x", "y"])
+    rec.series("a/one", t, v[:, 1])
+    rec.series("a/none", t, np.zeros((len(t), 0)))
+    rec.close()
+    got = {}
+    for topic, _schema, _meta, _seq, log_time, data in read_mcap(tmp_path / "s.mcap").messages:
+        got.setdefault(topic, []).append((log_time, bytes(data)))
+    for topic, values, key in (("/a/two", v, "values"), ("/a/one", v[:, 1], "value"), ("/a/none", np.zeros((6, 0)), "values")):
+        want = [(_ns(ti), _dumps({"time_s": ti, key: vi, "sample": i, "count": len(t)}))
+                for i, (ti, vi) in enumerate(zip(t.tolist(), values.tolist()))]
+        assert got[topic] == want, topic
+        assert [_json.loads(b)["sample"] for _, b in got[topic]] == list(range(len(t)))
