@@ -34,6 +34,21 @@ def image_parent(path: str, images) -> str | None:
     return None
 
 
+def at_output_samples(output_times_s: NDArray, times_s: NDArray, values: NDArray) -> tuple[NDArray, NDArray]:
+    """The rows of a per-step series (times_s (n,), values (n, ...)) at the run's output samples
+    (output_times_s (m,), the plan's sample_interval_s): the logs' resolution. A forward check steps at
+    solver.time_step_s, often 10x finer (the demo: 10001 steps for 1001 samples), and one log message
+    per step was a third of the logging time; timeseries.npz keeps every step, the summary's maxima
+    are over every step. A series no finer than the samples is returned whole."""
+    t = np.asarray(times_s, dtype=float)
+    out = np.asarray(output_times_s, dtype=float)
+    if len(t) <= len(out) or len(out) < 2:
+        return t, values
+    span = max(abs(float(t[-1] - t[0])), 1e-300)
+    k = np.unique(np.searchsorted(t, out - 1e-12 * span).clip(0, len(t) - 1))  # the step at (or just after) each sample
+    return t[k], np.asarray(values)[k]
+
+
 @runtime_checkable
 class Recorder(Protocol):
     def series(self, path: str, times_s: NDArray, values: NDArray, names: Sequence[str] | None = None) -> None:

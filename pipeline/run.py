@@ -34,7 +34,7 @@ from .dynamics import (
     inverse_dynamics,
 )
 from .plan import Plan, figure_format, memory_problem
-from .record import NULL_RECORDER
+from .record import NULL_RECORDER, at_output_samples
 from .trajectory import (COMPONENT_NAMES, build_constraints, build_mesh, check_supports_allow, plan_gravity,
                          support_dofs_of)
 
@@ -208,10 +208,11 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
                                    "actuation forces do not hold this motion (see docs/control.md)")
                 recorder.text("forward/check", forward_message, level="warning")
             else:
-                recorder.series("forward/tracking_error_m", tracking.times_s, tracking.position_error_m,
-                                [f"node{n + 1}" for n in range(mesh.n_nodes)])
-                recorder.series("forward/gradient_error", tracking.times_s, tracking.gradient_error,
-                                [f"node{n + 1}" for n in range(mesh.n_nodes)])
+                nodes = [f"node{n + 1}" for n in range(mesh.n_nodes)]
+                t_log, errors = at_output_samples(times, tracking.times_s,
+                                                  np.stack([tracking.position_error_m, tracking.gradient_error], axis=1))
+                recorder.series("forward/tracking_error_m", t_log, errors[:, 0], nodes)
+                recorder.series("forward/gradient_error", t_log, errors[:, 1], nodes)
 
     figure_files = None
     if figure_process is not None:  # the run's figures need only the motion: drawn beside the pressure stage

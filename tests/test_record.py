@@ -291,3 +291,21 @@ def test_series_messages_are_the_json_of_each_sample(tmp_path):
                 for i, (ti, vi) in enumerate(zip(t.tolist(), values.tolist()))]
         assert got[topic] == want, topic
         assert [_json.loads(b)["sample"] for _, b in got[topic]] == list(range(len(t)))
+
+
+def test_per_step_series_are_logged_at_the_output_samples():
+    """A forward check on a 10x finer step grid is logged at the plan's samples: the rows whose times are
+    the samples (exactly, not interpolated), and a series no finer than the samples stays whole."""
+    from msc.pipeline.record import at_output_samples
+
+    samples = np.linspace(0.0, 1.0, 11)
+    steps = np.linspace(0.0, 1.0, 101)
+    values = np.stack([np.sin(steps), np.cos(steps)], axis=1)
+    t, v = at_output_samples(samples, steps, values)
+    np.testing.assert_array_equal(t, steps[::10])
+    np.testing.assert_array_equal(v, values[::10])
+    np.testing.assert_allclose(t, samples, rtol=0, atol=1e-15)
+    coarse = np.linspace(0.0, 1.0, 6)
+    t, v = at_output_samples(samples, coarse, coarse**2)
+    assert t is coarse or np.array_equal(t, coarse)
+    np.testing.assert_array_equal(v, coarse**2)

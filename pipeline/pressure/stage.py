@@ -22,7 +22,7 @@ from ..ancf.forces import BeamModel
 from ..artifacts import ActuationForces, Keyframes
 from ..errors import ConvergenceError
 from ..integrate import GeneralizedAlpha, Loads, integrate, interpolate_rows
-from ..record import NULL_RECORDER
+from ..record import NULL_RECORDER, at_output_samples
 from .layout import PressureLayout, _field, build_layout
 from .projection import bounded_pressures, compliance_weighting, least_squares_pressures, relative_residual
 
@@ -301,7 +301,8 @@ def pressure_stage(
                     pressure_tracking_error_m=float(pos_err.max()), final_error_m=float(pos_err[-1]),
                     max_gradient_error=float(grad_err.max()),
                 )
-                recorder.series("pressure/tracking_error_m", t_f, pos_err, ["max_node_position_error_m"])
+                recorder.series("pressure/tracking_error_m", *at_output_samples(times, t_f, pos_err),
+                                ["max_node_position_error_m"])
                 if keyframes is not None:
                     q_key = interpolate_rows(t_f, sol.q, keyframes.times_s)
                     key_err = node_errors(mesh.n_nodes, q_key, keyframes.q)[0].max(axis=1)
