@@ -187,9 +187,11 @@ def _jump(q: NDArray, t: NDArray, width: NDArray, params: ClampParams):
     s = arc_length(q)
     n = len(q)
     start = int(np.searchsorted(s, float(np.median(width[: max(3, n // 10)]))))  # past the tip's taper
-    for i in range(start + 5, n):
-        body = float(np.median(width[start:i]))
-        if width[i] <= params.width_jump * body:
+    for i in range(start + 2, n):
+        # the body's width over the stretch walked so far, once it spans reference_thicknesses of it: every
+        # length here is in body thicknesses, so the test reads the same at any resolution
+        body = float(np.percentile(width[start:i], params.reference_quantile))
+        if s[i - 1] - s[start] < params.reference_thicknesses * body or width[i] <= params.width_jump * body:
             continue
         depth = (s >= s[i]) & (s <= s[i] + params.min_depth_thicknesses * body)
         if np.all(width[depth] > params.width_jump * body):

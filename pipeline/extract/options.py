@@ -83,12 +83,20 @@ class ClampParams:
 
     #: The clamp starts where the mask's width across the skeleton steps above this multiple of the body's
     #: (the usual clamp block is 1.7 body thicknesses tall; the PneuNet's chambers are 1.53 times its base
-    #: layer but never step up from a free end; a tapered body widens by 1.3 over its running median).
+    #: layer, which the body's width below reads as the pleats' width; a tapered body widens by 1.3 over
+    #: its running median).
     width_jump: float = 1.5
     #: The face is where the width first exceeds the body's by this factor, walking back from the step.
     face_tolerance: float = 1.1
     #: A clamp must stay that wide for at least this many body thicknesses of skeleton beyond the step.
     min_depth_thicknesses: float = 0.5
+    #: The body's width that a step is measured against is read over at least this many body thicknesses
+    #: of skeleton from the free end (past its taper), as the upper quartile of the widths there: a
+    #: pleated body's width is that of its pleats, not of the gap floor between two of them. (A fixed 5
+    #: samples, 10 px, read one gap floor of the PneuNet at 2x resolution, 18 px wide, and the next pleat,
+    #: 1.52 times as wide, passed for the clamp: the body was cut in two.)
+    reference_thicknesses: float = 1.0
+    reference_quantile: float = 75.0
     #: A given clamp line that the body crosses at its own width for this many thicknesses lies across
     #: the body, not at the mount (at the mount the body stops at once: a dark clamp, or a block wider
     #: than the body; a jaw that hides only one side of it, as on the real photo Chamber_3, lets it
