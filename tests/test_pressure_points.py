@@ -125,3 +125,31 @@ def test_fit_to_points_without_points_is_one_line_and_exit_1(reconstructed, tmp_
     assert r.exit_code == 1, r.output
     lines = [line for line in r.output.splitlines() if line.strip()]
     assert len(lines) == 1 and "fit_to: points needs the measured points" in lines[0] and "Traceback" not in r.output
+
+
+def test_point_rows_correlated_along_the_body_widen_the_covariance():
+    """fit_to: points' covariance counts a photo's rows as n_k / tau_k independent ones (fit._schedule_covariance):
+    white residuals give tau = 1 and the classical term back; residuals correlated along the body (AR(1),
+    rho = 0.9, as smooth as an extraction's error) give tau near (1 + rho) / (1 - rho) = 19, so the classical
+    term grows by tau and the whole (classical + per-photo sandwich, which on average already holds one tau)
+    about doubles."""
+    from msc.pipeline.pressure.fit import _autocorrelation_time, _correlation_length, _schedule_covariance
+
+    rng = np.random.default_rng(3)
+    n, n_th, photos = 400, 3, 6
+    J = np.vstack([rng.normal(size=(n, n_th)) for _ in range(photos)])
+    J = np.cumsum(J, axis=0) / np.sqrt(n)  # smooth along the rows, as a shape sensitivity is
+    white = rng.normal(size=(photos, n))
+    assert _autocorrelation_time(white[0], _correlation_length(list(white))) < 1.3
+    ar = np.zeros((photos, n))
+    for k in range(photos):
+        for i in range(1, n):
+            ar[k, i] = 0.9 * ar[k, i - 1] + rng.normal()
+    m = _correlation_length(list(ar))
+    assert 8 <= m <= n // 4
+    assert 8 < np.mean([_autocorrelation_time(e, m) for e in ar]) < 25
+    for r, lo, hi in ((white.ravel(), 0.9, 1.3), (ar.ravel(), 1.25, 2.5)):
+        plain = _schedule_covariance(J, r, [n] * photos)
+        along = _schedule_covariance(J, r, [n] * photos, along_body=True)
+        ratio = np.diag(along) / np.diag(plain)
+        assert np.all(ratio > lo) and np.all(ratio < hi), ratio

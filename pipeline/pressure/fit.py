@@ -384,12 +384,13 @@ def dynamic_fit(
     except ConvergenceError as exc:
         raise ConvergenceError(f"dynamic pressure fit: a trial schedule could not be simulated ({exc})") from None
     sim = simulate(sol.x, False)
-    covariance = _schedule_covariance(sol.jac, sol.fun, [o.n_rows for o in obs[1:]])
+    covariance = _schedule_covariance(sol.jac, sol.fun, [o.n_rows for o in obs[1:]],
+                                      along_body=all(getattr(o, "rows_along_body", False) for o in obs[1:]))
     return ScheduleFit(knots, coefficients(sol.x), at_keyframes(sim.q), sim, int(sol.nfev), float(sol.cost),
                        str(sol.message), covariance)
 
 
-def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int]) -> NDArray | None:
+def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int], along_body: bool = False) -> NDArray | None:
     """Covariance of the schedule's coefficients: the classical s^2 (J^T J)^-1 plus the cluster-robust
     (sandwich) estimate with one cluster per keyframe, A^-1 (sum_k J_k^T r_k r_k^T J_k) A^-1 n_k / (n_k - 1),
     A = J^T J (J includes the curvature penalty rows, which act as the prior and are not a cluster).
@@ -399,6 +400,15 @@ def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int]) -
     whole residual count as one draw. On the fast rendered sets the pressure at the last photo, which
     only that photo sees, is still 2-4 of these standard deviations off (docs/pressure.md): the error
     there is a bias of the extraction, which no residual statistics can see.
+
+    along_body (fit_to: points, whose rows are a photo's points in order along the body): hundreds of
+    point rows per photo whose errors are correlated over ~20 neighbours are not hundreds of
+    independent draws (the classical term alone left the truth up to 7 of its standard deviations
+    off). Each photo's rows then count as n_k / tau_k independent ones: s^2 A^-1 (sum_k tau_k J_k^T J_k
+    + J_s^T J_s) A^-1, tau_k = 1 + 2 sum_(l<=m) (1 - l/(m+1)) rho_k(l) the integrated autocorrelation
+    time of photo k's residual along the body (Bartlett weights), m the first lag at which the
+    autocorrelation pooled over the photos is no longer positive, J_s the penalty rows (tau = 1
+    gives the classical term back).
     """
     n_keyframes = len(rows_per_keyframe)
     ends = np.cumsum(rows_per_keyframe)
@@ -407,15 +417,49 @@ def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int]) -
         A_inv = np.linalg.pinv(J.T @ J, rcond=1e-12)
     except np.linalg.LinAlgError:
         return None
+    slices = [slice(int(ends[k] - rows_per_keyframe[k]), int(ends[k])) for k in range(n_keyframes)]
     sigma2 = float(np.sum(r[:n_fit] ** 2)) / max(n_fit - J.shape[1], 1)  # residual variance, m^2
-    classical = sigma2 * A_inv
+    if along_body and n_keyframes:
+        # each photo's rows count as n_k / tau_k independent ones, tau_k the integrated autocorrelation
+        # time of its residual along the body (Bartlett weights up to the correlation length)
+        m = _correlation_length([r[s] for s in slices])
+        gram = J[n_fit:].T @ J[n_fit:]  # the penalty rows as in the classical term (tau = 1 gives it back)
+        for s in slices:
+            gram += _autocorrelation_time(r[s], m) * (J[s].T @ J[s])
+        classical = sigma2 * A_inv @ gram @ A_inv
+    else:
+        classical = sigma2 * A_inv
     meat = np.zeros((J.shape[1], J.shape[1]))
-    for k in range(n_keyframes):
-        rows = slice(int(ends[k] - rows_per_keyframe[k]), int(ends[k]))
+    for rows in slices:
         g = J[rows].T @ r[rows]
         meat += np.outer(g, g)
     sandwich = A_inv @ meat @ A_inv * (n_keyframes / max(n_keyframes - 1, 1))
     return classical + sandwich
+
+
+def _correlation_length(residuals: list[NDArray]) -> int:
+    """The first lag (rows) at which the autocorrelation of the residuals, pooled over the photos, is
+    not positive (at most a quarter of the shortest photo's rows): the bandwidth of the Newey-West
+    estimate in _schedule_covariance."""
+    n = min(len(x) for x in residuals)
+    x = [np.asarray(e, float) - np.mean(e) for e in residuals]
+    var = sum(float(e @ e) for e in x)
+    if n < 4 or var <= 0:
+        return 0
+    for lag in range(1, n // 4 + 1):
+        if sum(float(e[:-lag] @ e[lag:]) for e in x) <= 0.0:
+            return lag
+    return n // 4
+
+
+def _autocorrelation_time(e: NDArray, m: int) -> float:
+    """1 + 2 sum_(l=1..m) (1 - l / (m + 1)) rho_l of the residual e along its rows, at least 1."""
+    e = np.asarray(e, float) - np.mean(e)
+    var = float(e @ e)
+    if var <= 0 or m < 1:
+        return 1.0
+    tau = 1.0 + 2.0 * sum((1.0 - lag / (m + 1.0)) * float(e[:-lag] @ e[lag:]) / var for lag in range(1, min(m, len(e) - 1) + 1))
+    return max(tau, 1.0)
 
 
 def schedule_from_keyframes(static: list[KeyframeFit], times_s: NDArray) -> NDArray:

@@ -86,6 +86,9 @@ class PointTarget:
     weights: NDArray
     tip_m: NDArray
     row_weight: NDArray = field(init=False, repr=False)
+    #: the rows are the points in order along the body (their labels x1 ascending), for the covariance's
+    #: correlation along the body (fit._schedule_covariance)
+    rows_along_body: bool = field(default=True, init=False, repr=False)
 
     def __post_init__(self) -> None:
         w = np.asarray(self.weights, float)

@@ -224,8 +224,11 @@ def point_targets(mesh, keyframes: Keyframes) -> list:
     reconstruction's free end, which the end face fixes along the body)."""
     from .observe import PointTarget
 
-    return [PointTarget(mesh, pts[:, 2:4], pts[:, 0], pts[:, 1], pts[:, 4], q[mesh.n_dof - 6:mesh.n_dof - 4])
-            for pts, q in zip(keyframes.points, np.asarray(keyframes.q, float))]
+    out = []
+    for pts, q in zip(keyframes.points, np.asarray(keyframes.q, float)):
+        pts = np.asarray(pts, float)[np.argsort(np.asarray(pts, float)[:, 0], kind="stable")]  # along the body
+        out.append(PointTarget(mesh, pts[:, 2:4], pts[:, 0], pts[:, 1], pts[:, 4], q[mesh.n_dof - 6:mesh.n_dof - 4]))
+    return out
 
 
 def pressure_stage(
