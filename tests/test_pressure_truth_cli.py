@@ -112,10 +112,15 @@ def test_two_lines_fitted_to_the_measured_points(results):
     the reconstructed nodes, whose place along the body is the extraction's arc-length labelling, up to
     0.14 mm off): every photo within 1.2 % of the peak (measured 1.13 %, against 2.3 % for positions), the
     body within 0.3 % of L of the photos (measured 0.12 %). Still above the issue's 1 %: at 640x480 the
-    photos' normal error (about 0.03 mm, 0.1 px) is what is left (docs/pressure.md, error budget)."""
+    photos' normal error (about 0.03 mm, 0.1 px) is what is left (docs/pressure.md, error budget). The
+    reported standard deviation counts each photo's correlated point rows as n_k / tau_k independent ones:
+    the truth within 3.5 of them at every photo (measured 3.2; 6.6 when every row counted as independent)."""
     summary, truth = results("pneunet_two_lines", "{fit_to: points}")
     assert summary["pressure_method"] == "fit" and not summary["unreachable_keyframes"]
     assert errors(summary, truth).max() < 0.012
+    for fit, true in zip(summary["keyframe_fit"], truth["frames"]):
+        miss = np.abs(np.subtract(fit["pressures_pa"], true["pressures_pa"]))
+        assert np.all(miss <= 3.5 * np.asarray(fit["pressure_std_pa"]) + 1.0), (fit["time_s"], miss, fit["pressure_std_pa"])
     assert summary["keyframe_error_m"] < 0.003 * 0.112
 
 
