@@ -207,8 +207,13 @@ class FitSpec(_Section):
     # their times (false: the quasi-static fit alone, for photos taken at rest)
     dynamic: bool = True
     knots_per_interval: int = Field(3, ge=1, le=100)  # cubic B-spline pieces of p(t) between two keyframes
-    # weight of the curvature penalty of p(t); default 1e-3 for positions, 1e-5 for points (whose
-    # residual lacks the labelling's tangential noise, so a weaker prior is enough: docs/pressure.md)
+    # the smoothness prior of p(t): differences (second differences of the spline coefficients, its
+    # strength depends on the knots; the default for positions), curvature / jerk (the integral of
+    # (d2p/dt2)^2 / (d3p/dt3)^2 over the run, dimensionless, independent of the knots; jerk is the default
+    # for points: docs/pressure.md)
+    penalty: Literal["differences", "curvature", "jerk"] | None = None
+    # weight of that penalty; default 1e-3 for positions (differences), 1e-5 for points with
+    # differences, 3e-11 for jerk, 1e-9 for curvature (docs/pressure.md)
     smoothness: float | None = Field(None, ge=0.0, le=1e6)
     max_iterations: int = Field(40, ge=1, le=10_000)
     # a keyframe whose best residual RMS is above this (default 1 % of L) is reported unreachable

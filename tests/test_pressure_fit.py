@@ -212,3 +212,42 @@ def test_a_tilted_clamp_uses_the_photos_direction_of_gravity(tmp_path):
         assert s["gravity_m_s2"] == pytest.approx(list(9.81 * np.array(direction if direction else (0.0, -1.0))))
     assert errors["photos"] < 1e-6, errors
     assert errors["-y"] > 1e-2, errors
+
+
+@pytest.mark.parametrize("penalty, m", [("curvature", 2), ("jerk", 3)])
+def test_integral_penalties_match_finite_differences_and_not_the_knots(penalty, m):
+    """penalty_rows (fit_to: points' smoothness prior): |R c|^2 = T^(2m-1) int_0^T (d^m p / dt^m)^2 dt of the
+    spline p with coefficients c, checked against central finite differences of p on a fine grid; the
+    same smooth history (p(t) = P sin^2) on 2 and on 5 knots per keyframe interval has the same penalty
+    within 5 % (the second differences of the coefficients differ by (5/2)^3 between them); a ramp that is
+    a polynomial of degree m - 1 costs nothing."""
+    from scipy.interpolate import make_lsq_spline
+
+    from msc.pipeline.pressure.fit import penalty_rows
+
+    key_t = np.array([0.0, 0.2, 0.4, 0.6, 0.8])
+    T = key_t[-1]
+    fine = np.linspace(0, T, 40001)
+    h = fine[1] - fine[0]
+    rng = np.random.default_rng(1)
+    knots = _knots(key_t, 3)
+    c = 1e5 * rng.normal(size=len(knots) - 4)
+    p = _basis(knots, fine) @ c
+    d = p
+    for _ in range(m):
+        d = (d[2:] - d[:-2]) / (2 * h)
+    fd = T ** (2 * m - 1) * np.sum(d[1:-1] ** 2) * h
+    R = penalty_rows(knots, penalty)
+    assert abs(np.sum((R @ c) ** 2) - fd) < 2e-3 * fd
+    values, old = [], []
+    for per in (2, 5):
+        kn = _knots(key_t, per)
+        spline = make_lsq_spline(fine, 2e5 * np.sin(3 * fine) ** 2, kn, k=3)
+        values.append(np.sum((penalty_rows(kn, penalty) @ spline.c) ** 2))
+        old.append(np.sum((penalty_rows(kn) @ spline.c) ** 2))
+    assert abs(values[0] - values[1]) < 0.05 * values[1]  # the piecewise constant jerk of 2 pieces: 3 %
+    assert old[0] > 10 * old[1]
+    ramp = make_lsq_spline(fine, 1e5 * (1 + fine / T + (fine / T) ** (m - 1)), knots, k=3)
+    assert np.sum((R @ ramp.c) ** 2) < 1e-12 * values[1]
+    with pytest.raises(ValueError, match="penalty"):
+        penalty_rows(knots, "snap")

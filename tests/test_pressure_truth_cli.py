@@ -110,25 +110,28 @@ def test_two_lines_at_the_demos_pace_are_told_apart_within_their_band(results):
 def test_two_lines_fitted_to_the_measured_points(results):
     """The same photos with fit_to: points (the normal distance of the measured points to the model, not
     the reconstructed nodes, whose place along the body is the extraction's arc-length labelling, up to
-    0.14 mm off): every photo within 1.2 % of the peak (measured 1.13 %, against 2.3 % for positions), the
-    body within 0.3 % of L of the photos (measured 0.12 %). Still above the issue's 1 %: at 640x480 the
-    photos' normal error (about 0.03 mm, 0.1 px) is what is left (docs/pressure.md, error budget). The
-    reported standard deviation counts each photo's correlated point rows as n_k / tau_k independent ones:
-    the truth within 3.5 of them at every photo (measured 3.2; 6.6 when every row counted as independent)."""
+    0.14 mm off) and its default prior (the integral of the squared jerk of p(t), independent of the
+    knots): every photo within the issue's 1 % of the peak (measured 0.38 %, against 2.3 % for positions;
+    1.13 % with the second differences of the coefficients as the prior), the body within 0.3 % of L of
+    the photos (measured 0.12 %). The reported standard deviation counts each photo's correlated point
+    rows as n_k / tau_k independent ones: the truth within 3 of them at every photo (measured 2.6; 6.6
+    when every row counted as independent)."""
     summary, truth = results("pneunet_two_lines", "{fit_to: points}")
     assert summary["pressure_method"] == "fit" and not summary["unreachable_keyframes"]
-    assert errors(summary, truth).max() < 0.012
+    assert summary["pressure_fit"]["penalty"] == "jerk"
+    assert errors(summary, truth).max() < 0.01
     for fit, true in zip(summary["keyframe_fit"], truth["frames"]):
         miss = np.abs(np.subtract(fit["pressures_pa"], true["pressures_pa"]))
-        assert np.all(miss <= 3.5 * np.asarray(fit["pressure_std_pa"]) + 1.0), (fit["time_s"], miss, fit["pressure_std_pa"])
+        assert np.all(miss <= 3.0 * np.asarray(fit["pressure_std_pa"]) + 1.0), (fit["time_s"], miss, fit["pressure_std_pa"])
     assert summary["keyframe_error_m"] < 0.003 * 0.112
 
 
-def test_fast_two_groups_fitted_to_the_measured_points(results):
-    """pneunet_two_groups with fit_to: points: the last photo, taken in motion at the end of the schedule,
-    within 3 % of the peak (measured 2.6 %, against 8.7 % for positions), the others within 1 % (measured
-    0.8 %)."""
-    summary, truth = results("pneunet_two_groups", "{fit_to: points}")
+@pytest.mark.parametrize("name, interior, last", [("pneunet_two_groups", 0.01, 0.015), ("pneunet_dynamic", 0.01, 0.01)])
+def test_fast_motions_fitted_to_the_measured_points(results, name, interior, last):
+    """The fast sets with fit_to: points: the last photo, taken in motion at the end of the schedule, within
+    1.5 / 1 % of the peak (measured 1.1 / 0.3 %, against 8.7 / 4.1 % for positions), the others within 1 %
+    (measured 0.6 / 0.9 %), the body within 0.3 % of L of every photo (measured 0.17 / 0.12 %)."""
+    summary, truth = results(name, "{fit_to: points}")
     e = errors(summary, truth)
-    assert e[:-1].max() < 0.01 and e[-1] < 0.03
+    assert e[:-1].max() < interior and e[-1] < last
     assert summary["keyframe_error_m"] < 0.003 * 0.112

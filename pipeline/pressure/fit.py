@@ -272,6 +272,34 @@ def _basis(knots: NDArray, t: NDArray) -> NDArray:
     return BSpline.design_matrix(np.asarray(t, float), knots, 3).toarray()
 
 
+#: The smoothness priors of the dynamic fit: derivative order of the integral penalties.
+PENALTY_ORDER = {"curvature": 2, "jerk": 3}
+
+
+def penalty_rows(knots: NDArray, penalty: str = "differences") -> NDArray:
+    """R (n_r, n_b) with |R c|^2 the smoothness penalty of the spline with coefficients c, dimensionless
+    per unit pressure: ``differences`` the second differences of c; ``curvature`` / ``jerk``
+    T^(2m-1) int_0^T (d^m p / dt^m)^2 dt with m = 2 / 3 and T the run's duration, exactly (Gauss-Legendre
+    on every knot span, exact for the piecewise polynomial integrand), so that the prior does not
+    depend on how many knots there are, only on the shape of p(t) over the run (a profile rising by P
+    over the run gives O(P^2))."""
+    n_b = len(knots) - 4
+    if penalty == "differences":
+        return np.diff(np.eye(n_b), 2, axis=0)
+    if penalty not in PENALTY_ORDER:
+        raise ValueError(f"pressure.fit.penalty must be differences, curvature or jerk, got {penalty!r}")
+    from scipy.interpolate import BSpline
+
+    m = PENALTY_ORDER[penalty]
+    T = float(knots[-1] - knots[0])
+    nodes, weights = np.polynomial.legendre.leggauss(3)
+    spans = np.unique(knots)
+    t = np.concatenate([(a + b) / 2 + (b - a) / 2 * nodes for a, b in zip(spans[:-1], spans[1:])])
+    w = np.concatenate([(b - a) / 2 * weights for a, b in zip(spans[:-1], spans[1:])])
+    D = np.stack([BSpline(knots, np.eye(n_b)[j], 3).derivative(m)(t) for j in range(n_b)], axis=1)
+    return math.sqrt(T ** (2 * m - 1)) * np.sqrt(w)[:, None] * D
+
+
 def dynamic_fit(
     model: BeamModel,
     support_dofs: NDArray,
@@ -289,10 +317,15 @@ def dynamic_fit(
     rho_inf: float = 0.5,
     damping: bool = True,
     observations: list | None = None,
+    penalty: str = "differences",
 ) -> ScheduleFit:
     """The schedule p(t) whose pressure-only simulation passes through the keyframes (docstring).
 
     observations: one per keyframe (as in quasi_static_fit) instead of W (q - targets[k]).
+    penalty: the smoothness prior's form (penalty_rows): ``differences`` the second differences of the
+    coefficients (its strength depends on the knot spacing), ``curvature`` / ``jerk`` the integrals of
+    (d2p/dt2)^2 / (d3p/dt3)^2 over the run, made dimensionless by the duration and the pressure scale
+    (independent of the knots).
     """
     from scipy.optimize import least_squares
 
@@ -322,7 +355,7 @@ def dynamic_fit(
     targets = np.asarray(targets, float)
     p_scale = max(float(np.max(np.abs([f.pressures_pa for f in static]))), 1e3)
     second = np.diff(np.eye(n_b), 2, axis=0)  # (n_b - 2, n_b) second differences of the coefficients
-    smooth_rows = math.sqrt(smoothness) * mesh.length_m / p_scale * second
+    smooth_rows = math.sqrt(smoothness) * mesh.length_m / p_scale * penalty_rows(knots, penalty)
 
     def coefficients(theta):
         c = np.empty((n_ch, n_b))

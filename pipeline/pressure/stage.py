@@ -179,11 +179,12 @@ def _fit(model: BeamModel, support: NDArray, actuation: ActuationForces, layout:
     if bool(_field(opts, "dynamic", True)) and len(keyframes.times_s) >= 2:
         sched = dynamic_fit(model, support, layout, keyframes.times_s, keyframes.q, W, static, step_s, min_pa, max_pa,
                             int(_field(opts, "knots_per_interval", 3)), _smoothness(opts),
-                            int(_field(opts, "max_iterations", 40)), rho_inf, damping, observations)
+                            int(_field(opts, "max_iterations", 40)), rho_inf, damping, observations, _penalty(opts))
         p = sched.pressures(times)
         start = sched.simulation.q[0]
         info = {"dynamic": True, "evaluations": sched.iterations, "cost": sched.cost, "message": sched.message,
-                "fit_step_s": float(sched.simulation.t[1] - sched.simulation.t[0]), "knots_s": sched.knots.tolist()}
+                "fit_step_s": float(sched.simulation.t[1] - sched.simulation.t[0]), "knots_s": sched.knots.tolist(),
+                "fit_to": _field(opts, "fit_to", "positions"), "penalty": _penalty(opts), "smoothness": _smoothness(opts)}
         # the verdict of a keyframe is the schedule's: its simulation against the photo (the quasi-static
         # misfit of a photo taken in motion says nothing about the dynamic schedule)
         tol = REACHABLE_FRACTION_OF_L * mesh.length_m if _field(opts, "reachable_tolerance_m") is None \
@@ -208,15 +209,29 @@ def _fit(model: BeamModel, support: NDArray, actuation: ActuationForces, layout:
                    method="fit", keyframes=report, fit_info=info), start
 
 
-#: Default curvature penalty of the dynamic fit per fit_to. pneunet_two_lines (640x480 photos), worst
-#: keyframe in % of the peak at 1e-3 / 1e-5: positions 2.3 / 4.2 (the labelling's tangential noise
-#: needs the prior), points 3.9 / 1.1 (at 1e-3 the prior's own bias, 2.5 % on exact shapes, dominates).
-DEFAULT_SMOOTHNESS = {"positions": 1e-3, "points": 1e-5}
+#: Default smoothness prior of the dynamic fit per fit_to, and its default weight per prior. pneunet_two_lines
+#: (640x480 photos), worst keyframe in % of the peak: positions with differences at 1e-3 / 1e-5: 2.3 / 4.2
+#: (the labelling's tangential noise needs the prior); points with differences at 1e-3 / 1e-5: 3.9 / 1.1
+#: (the prior's own bias, 2.5 % on exact shapes at 1e-3); points with jerk at 1e-12 / 1e-11 / 3e-11 / 1e-10
+#: / 1e-9: 1.09 / 0.47 / 0.38 / 0.47 / 0.54 (exact shapes at 1e-11: 0.18), the same at 2 / 5 knots per
+#: interval: 0.32 / 0.60. With differences (or curvature) a photo fixes about p(t_k) - lag p'(t_k) and the
+#: rate at t_k is nearly free, which amplifies the photos' error about 5x; the jerk penalty ties the rate
+#: to the neighbouring photos without pulling the ramps' curvature (docs/pressure.md).
+DEFAULT_PENALTY = {"positions": "differences", "points": "jerk"}
+DEFAULT_SMOOTHNESS = {"differences": {"positions": 1e-3, "points": 1e-5}, "curvature": 1e-9, "jerk": 3e-11}
+
+
+def _penalty(opts) -> str:
+    value = _field(opts, "penalty")
+    return DEFAULT_PENALTY[_field(opts, "fit_to", "positions")] if value is None else str(value)
 
 
 def _smoothness(opts) -> float:
     value = _field(opts, "smoothness")
-    return DEFAULT_SMOOTHNESS[_field(opts, "fit_to", "positions")] if value is None else float(value)
+    if value is not None:
+        return float(value)
+    default = DEFAULT_SMOOTHNESS[_penalty(opts)]
+    return default[_field(opts, "fit_to", "positions")] if isinstance(default, dict) else default
 
 
 def point_targets(mesh, keyframes: Keyframes) -> list:
