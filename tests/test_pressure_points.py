@@ -127,18 +127,19 @@ def test_fit_to_points_without_points_is_one_line_and_exit_1(reconstructed, tmp_
     assert len(lines) == 1 and "fit_to: points needs the measured points" in lines[0] and "Traceback" not in r.output
 
 
-def test_point_rows_correlated_along_the_body_widen_the_covariance():
+def test_point_rows_correlated_along_the_body_widen_the_covariance(monkeypatch):
     """fit_to: points' covariance counts a photo's rows as n_k / tau_k independent ones (fit._schedule_covariance):
     white residuals give tau = 1 and the classical term back; residuals correlated along the body (AR(1),
     rho = 0.9, as smooth as an extraction's error) give tau near (1 + rho) / (1 - rho) = 19, so the classical
-    term grows by tau and the whole (classical + per-photo sandwich, which on average already holds one tau)
-    about doubles."""
+    term grows by tau and the whole (classical + per-photo sandwich, which on average already holds one tau,
+    but noisily with six photos) grows 1.3-4x. The leverage adjustment of the per-photo sandwich (CR3) widens it."""
+    import msc.pipeline.pressure.fit as fit
     from msc.pipeline.pressure.fit import _autocorrelation_time, _correlation_length, _schedule_covariance
 
     rng = np.random.default_rng(3)
     n, n_th, photos = 400, 3, 6
-    J = np.vstack([rng.normal(size=(n, n_th)) for _ in range(photos)])
-    J = np.cumsum(J, axis=0) / np.sqrt(n)  # smooth along the rows, as a shape sensitivity is
+    # smooth along each photo's rows, as a shape sensitivity is
+    J = np.vstack([np.cumsum(rng.normal(size=(n, n_th)), axis=0) / np.sqrt(n) for _ in range(photos)])
     white = rng.normal(size=(photos, n))
     assert _autocorrelation_time(white[0], _correlation_length(list(white))) < 1.3
     ar = np.zeros((photos, n))
@@ -148,8 +149,14 @@ def test_point_rows_correlated_along_the_body_widen_the_covariance():
     m = _correlation_length(list(ar))
     assert 8 <= m <= n // 4
     assert 8 < np.mean([_autocorrelation_time(e, m) for e in ar]) < 25
-    for r, lo, hi in ((white.ravel(), 0.9, 1.3), (ar.ravel(), 1.25, 2.5)):
+    with_leverage = [_schedule_covariance(J, r.ravel(), [n] * photos, along_body=True) for r in (white, ar)]
+    monkeypatch.setattr(fit, "CLUSTER_LEVERAGE", False)
+    for r, lo, hi in ((white.ravel(), 0.9, 1.3), (ar.ravel(), 1.25, 5.0)):
         plain = _schedule_covariance(J, r, [n] * photos)
         along = _schedule_covariance(J, r, [n] * photos, along_body=True)
         ratio = np.diag(along) / np.diag(plain)
         assert np.all(ratio > lo) and np.all(ratio < hi), ratio
+    for r, adjusted in zip((white, ar), with_leverage):
+        along = _schedule_covariance(J, r.ravel(), [n] * photos, along_body=True)
+        ratio = np.diag(adjusted) / np.diag(along)
+        assert np.all(ratio >= 1.0), ratio

@@ -114,15 +114,16 @@ def test_two_lines_fitted_to_the_measured_points(results):
     knots): every photo within the issue's 1 % of the peak (measured 0.38 %, against 2.3 % for positions;
     1.13 % with the second differences of the coefficients as the prior), the body within 0.3 % of L of
     the photos (measured 0.12 %). The reported standard deviation counts each photo's correlated point
-    rows as n_k / tau_k independent ones: the truth within 3 of them at every photo (measured 2.6; 6.6
-    when every row counted as independent)."""
+    rows as n_k / tau_k independent ones and adjusts each photo's residual for its leverage: the truth
+    inside the 95 % band (2 of them) for both lines at every photo (measured at most 1.4; 6.6 when every
+    row counted as independent)."""
     summary, truth = results("pneunet_two_lines", "{fit_to: points}")
     assert summary["pressure_method"] == "fit" and not summary["unreachable_keyframes"]
     assert summary["pressure_fit"]["penalty"] == "jerk"
     assert errors(summary, truth).max() < 0.01
     for fit, true in zip(summary["keyframe_fit"], truth["frames"]):
         miss = np.abs(np.subtract(fit["pressures_pa"], true["pressures_pa"]))
-        assert np.all(miss <= 3.0 * np.asarray(fit["pressure_std_pa"]) + 1.0), (fit["time_s"], miss, fit["pressure_std_pa"])
+        assert np.all(miss <= 2.0 * np.asarray(fit["pressure_std_pa"]) + 1.0), (fit["time_s"], miss, fit["pressure_std_pa"])
     assert summary["keyframe_error_m"] < 0.003 * 0.112
 
 

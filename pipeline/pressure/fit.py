@@ -17,8 +17,9 @@ unknown instead, and the model says what shape it makes:
   bounded by the convex-hull property of the coefficients, such that the simulation with the
   pressure alone (from rest) passes through the keyframes at their times; exact gradients by forward
   sensitivities of the generalized-alpha scheme (integrate(..., pressure_sensitivity)); started from
-  the quasi-static answer; a weak curvature penalty keeps p(t) smooth where the keyframes leave it
-  free. Forward sensitivities were chosen over an adjoint because the parameters are few (tens) and
+  the quasi-static answer; a weak smoothness prior keeps p(t) smooth where the keyframes leave it
+  free (penalty_rows: second differences of the coefficients, or the integral of the squared
+  curvature or jerk of p(t), independent of the knots). Forward sensitivities were chosen over an adjoint because the parameters are few (tens) and
   the residuals many, and over servo constraints because a photographed shape is more outputs than
   there are channels (an over-determined fit, not a square one).
 """
@@ -441,7 +442,10 @@ def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int], a
     + J_s^T J_s) A^-1, tau_k = 1 + 2 sum_(l<=m) (1 - l/(m+1)) rho_k(l) the integrated autocorrelation
     time of photo k's residual along the body (Bartlett weights), m the first lag at which the
     autocorrelation pooled over the photos is no longer positive, J_s the penalty rows (tau = 1
-    gives the classical term back).
+    gives the classical term back). The per-photo sandwich then uses each photo's residual before its
+    own pull on the fit, (I - H_kk)^-1 r_k with H_kk = J_k A^-1 J_k^T (the CR3, jackknife-like
+    adjustment of a cluster-robust covariance with few clusters; leverage capped at 1 - LEVERAGE_FLOOR):
+    a photo that the fit follows closely has a small residual that understates its error.
     """
     n_keyframes = len(rows_per_keyframe)
     ends = np.cumsum(rows_per_keyframe)
@@ -464,10 +468,31 @@ def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int], a
         classical = sigma2 * A_inv
     meat = np.zeros((J.shape[1], J.shape[1]))
     for rows in slices:
-        g = J[rows].T @ r[rows]
+        r_k = r[rows]
+        if along_body and CLUSTER_LEVERAGE:
+            # the photo's residual before its own pull on the fit (jackknife-like CR3 adjustment):
+            # (I - H_kk)^-1 r_k, H_kk = J_k A^-1 J_k^T, its eigenvalues kept below 1 - LEVERAGE_FLOOR
+            Jk = J[rows]
+            u, sv, _ = np.linalg.svd(Jk @ _sqrtm_psd(A_inv), full_matrices=False)  # H_kk = u diag(sv^2) u^T
+            h = np.minimum(sv ** 2, 1.0 - LEVERAGE_FLOOR)
+            r_k = r_k + u @ ((h / (1.0 - h)) * (u.T @ r_k))
+        g = J[rows].T @ r_k
         meat += np.outer(g, g)
     sandwich = A_inv @ meat @ A_inv * (n_keyframes / max(n_keyframes - 1, 1))
     return classical + sandwich
+
+
+#: fit_to: points: the per-photo sandwich uses each photo's leverage-adjusted residual (CR3), the
+#: leverage capped at 1 - LEVERAGE_FLOOR (a photo that alone fixes a coefficient would otherwise make it
+#: infinite).
+CLUSTER_LEVERAGE = True
+LEVERAGE_FLOOR = 0.05
+
+
+def _sqrtm_psd(A: NDArray) -> NDArray:
+    """The symmetric square root of a positive semi-definite matrix."""
+    w, V = np.linalg.eigh((A + A.T) / 2)
+    return (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
 
 
 def _correlation_length(residuals: list[NDArray]) -> int:
