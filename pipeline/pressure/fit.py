@@ -17,8 +17,9 @@ unknown instead, and the model says what shape it makes:
   bounded by the convex-hull property of the coefficients, such that the simulation with the
   pressure alone (from rest) passes through the keyframes at their times; exact gradients by forward
   sensitivities of the generalized-alpha scheme (integrate(..., pressure_sensitivity)); started from
-  the quasi-static answer; a weak curvature penalty keeps p(t) smooth where the keyframes leave it
-  free. Forward sensitivities were chosen over an adjoint because the parameters are few (tens) and
+  the quasi-static answer; a weak smoothness prior keeps p(t) smooth where the keyframes leave it
+  free (penalty_rows: second differences of the coefficients, or the integral of the squared
+  curvature or jerk of p(t), independent of the knots). Forward sensitivities were chosen over an adjoint because the parameters are few (tens) and
   the residuals many, and over servo constraints because a photographed shape is more outputs than
   there are channels (an over-determined fit, not a square one).
 """
@@ -272,6 +273,34 @@ def _basis(knots: NDArray, t: NDArray) -> NDArray:
     return BSpline.design_matrix(np.asarray(t, float), knots, 3).toarray()
 
 
+#: The smoothness priors of the dynamic fit: derivative order of the integral penalties.
+PENALTY_ORDER = {"curvature": 2, "jerk": 3}
+
+
+def penalty_rows(knots: NDArray, penalty: str = "differences") -> NDArray:
+    """R (n_r, n_b) with |R c|^2 the smoothness penalty of the spline with coefficients c, dimensionless
+    per unit pressure: ``differences`` the second differences of c; ``curvature`` / ``jerk``
+    T^(2m-1) int_0^T (d^m p / dt^m)^2 dt with m = 2 / 3 and T the run's duration, exactly (Gauss-Legendre
+    on every knot span, exact for the piecewise polynomial integrand), so that the prior does not
+    depend on how many knots there are, only on the shape of p(t) over the run (a profile rising by P
+    over the run gives O(P^2))."""
+    n_b = len(knots) - 4
+    if penalty == "differences":
+        return np.diff(np.eye(n_b), 2, axis=0)
+    if penalty not in PENALTY_ORDER:
+        raise ValueError(f"pressure.fit.penalty must be differences, curvature or jerk, got {penalty!r}")
+    from scipy.interpolate import BSpline
+
+    m = PENALTY_ORDER[penalty]
+    T = float(knots[-1] - knots[0])
+    nodes, weights = np.polynomial.legendre.leggauss(3)
+    spans = np.unique(knots)
+    t = np.concatenate([(a + b) / 2 + (b - a) / 2 * nodes for a, b in zip(spans[:-1], spans[1:])])
+    w = np.concatenate([(b - a) / 2 * weights for a, b in zip(spans[:-1], spans[1:])])
+    D = np.stack([BSpline(knots, np.eye(n_b)[j], 3).derivative(m)(t) for j in range(n_b)], axis=1)
+    return math.sqrt(T ** (2 * m - 1)) * np.sqrt(w)[:, None] * D
+
+
 def dynamic_fit(
     model: BeamModel,
     support_dofs: NDArray,
@@ -289,10 +318,15 @@ def dynamic_fit(
     rho_inf: float = 0.5,
     damping: bool = True,
     observations: list | None = None,
+    penalty: str = "differences",
 ) -> ScheduleFit:
     """The schedule p(t) whose pressure-only simulation passes through the keyframes (docstring).
 
     observations: one per keyframe (as in quasi_static_fit) instead of W (q - targets[k]).
+    penalty: the smoothness prior's form (penalty_rows): ``differences`` the second differences of the
+    coefficients (its strength depends on the knot spacing), ``curvature`` / ``jerk`` the integrals of
+    (d2p/dt2)^2 / (d3p/dt3)^2 over the run, made dimensionless by the duration and the pressure scale
+    (independent of the knots).
     """
     from scipy.optimize import least_squares
 
@@ -322,7 +356,7 @@ def dynamic_fit(
     targets = np.asarray(targets, float)
     p_scale = max(float(np.max(np.abs([f.pressures_pa for f in static]))), 1e3)
     second = np.diff(np.eye(n_b), 2, axis=0)  # (n_b - 2, n_b) second differences of the coefficients
-    smooth_rows = math.sqrt(smoothness) * mesh.length_m / p_scale * second
+    smooth_rows = math.sqrt(smoothness) * mesh.length_m / p_scale * penalty_rows(knots, penalty)
 
     def coefficients(theta):
         c = np.empty((n_ch, n_b))
@@ -384,12 +418,13 @@ def dynamic_fit(
     except ConvergenceError as exc:
         raise ConvergenceError(f"dynamic pressure fit: a trial schedule could not be simulated ({exc})") from None
     sim = simulate(sol.x, False)
-    covariance = _schedule_covariance(sol.jac, sol.fun, [o.n_rows for o in obs[1:]])
+    covariance = _schedule_covariance(sol.jac, sol.fun, [o.n_rows for o in obs[1:]],
+                                      along_body=all(getattr(o, "rows_along_body", False) for o in obs[1:]))
     return ScheduleFit(knots, coefficients(sol.x), at_keyframes(sim.q), sim, int(sol.nfev), float(sol.cost),
                        str(sol.message), covariance)
 
 
-def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int]) -> NDArray | None:
+def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int], along_body: bool = False) -> NDArray | None:
     """Covariance of the schedule's coefficients: the classical s^2 (J^T J)^-1 plus the cluster-robust
     (sandwich) estimate with one cluster per keyframe, A^-1 (sum_k J_k^T r_k r_k^T J_k) A^-1 n_k / (n_k - 1),
     A = J^T J (J includes the curvature penalty rows, which act as the prior and are not a cluster).
@@ -399,6 +434,18 @@ def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int]) -
     whole residual count as one draw. On the fast rendered sets the pressure at the last photo, which
     only that photo sees, is still 2-4 of these standard deviations off (docs/pressure.md): the error
     there is a bias of the extraction, which no residual statistics can see.
+
+    along_body (fit_to: points, whose rows are a photo's points in order along the body): hundreds of
+    point rows per photo whose errors are correlated over ~20 neighbours are not hundreds of
+    independent draws (the classical term alone left the truth up to 7 of its standard deviations
+    off). Each photo's rows then count as n_k / tau_k independent ones: s^2 A^-1 (sum_k tau_k J_k^T J_k
+    + J_s^T J_s) A^-1, tau_k = 1 + 2 sum_(l<=m) (1 - l/(m+1)) rho_k(l) the integrated autocorrelation
+    time of photo k's residual along the body (Bartlett weights), m the first lag at which the
+    autocorrelation pooled over the photos is no longer positive, J_s the penalty rows (tau = 1
+    gives the classical term back). The per-photo sandwich then uses each photo's residual before its
+    own pull on the fit, (I - H_kk)^-1 r_k with H_kk = J_k A^-1 J_k^T (the CR3, jackknife-like
+    adjustment of a cluster-robust covariance with few clusters; leverage capped at 1 - LEVERAGE_FLOOR):
+    a photo that the fit follows closely has a small residual that understates its error.
     """
     n_keyframes = len(rows_per_keyframe)
     ends = np.cumsum(rows_per_keyframe)
@@ -407,15 +454,70 @@ def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int]) -
         A_inv = np.linalg.pinv(J.T @ J, rcond=1e-12)
     except np.linalg.LinAlgError:
         return None
+    slices = [slice(int(ends[k] - rows_per_keyframe[k]), int(ends[k])) for k in range(n_keyframes)]
     sigma2 = float(np.sum(r[:n_fit] ** 2)) / max(n_fit - J.shape[1], 1)  # residual variance, m^2
-    classical = sigma2 * A_inv
+    if along_body and n_keyframes:
+        # each photo's rows count as n_k / tau_k independent ones, tau_k the integrated autocorrelation
+        # time of its residual along the body (Bartlett weights up to the correlation length)
+        m = _correlation_length([r[s] for s in slices])
+        gram = J[n_fit:].T @ J[n_fit:]  # the penalty rows as in the classical term (tau = 1 gives it back)
+        for s in slices:
+            gram += _autocorrelation_time(r[s], m) * (J[s].T @ J[s])
+        classical = sigma2 * A_inv @ gram @ A_inv
+    else:
+        classical = sigma2 * A_inv
     meat = np.zeros((J.shape[1], J.shape[1]))
-    for k in range(n_keyframes):
-        rows = slice(int(ends[k] - rows_per_keyframe[k]), int(ends[k]))
-        g = J[rows].T @ r[rows]
+    for rows in slices:
+        r_k = r[rows]
+        if along_body and CLUSTER_LEVERAGE:
+            # the photo's residual before its own pull on the fit (jackknife-like CR3 adjustment):
+            # (I - H_kk)^-1 r_k, H_kk = J_k A^-1 J_k^T, its eigenvalues kept below 1 - LEVERAGE_FLOOR
+            Jk = J[rows]
+            u, sv, _ = np.linalg.svd(Jk @ _sqrtm_psd(A_inv), full_matrices=False)  # H_kk = u diag(sv^2) u^T
+            h = np.minimum(sv ** 2, 1.0 - LEVERAGE_FLOOR)
+            r_k = r_k + u @ ((h / (1.0 - h)) * (u.T @ r_k))
+        g = J[rows].T @ r_k
         meat += np.outer(g, g)
     sandwich = A_inv @ meat @ A_inv * (n_keyframes / max(n_keyframes - 1, 1))
     return classical + sandwich
+
+
+#: fit_to: points: the per-photo sandwich uses each photo's leverage-adjusted residual (CR3), the
+#: leverage capped at 1 - LEVERAGE_FLOOR (a photo that alone fixes a coefficient would otherwise make it
+#: infinite).
+CLUSTER_LEVERAGE = True
+LEVERAGE_FLOOR = 0.05
+
+
+def _sqrtm_psd(A: NDArray) -> NDArray:
+    """The symmetric square root of a positive semi-definite matrix."""
+    w, V = np.linalg.eigh((A + A.T) / 2)
+    return (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
+
+
+def _correlation_length(residuals: list[NDArray]) -> int:
+    """The first lag (rows) at which the autocorrelation of the residuals, pooled over the photos, is
+    not positive (at most a quarter of the shortest photo's rows): the bandwidth of the Newey-West
+    estimate in _schedule_covariance."""
+    n = min(len(x) for x in residuals)
+    x = [np.asarray(e, float) - np.mean(e) for e in residuals]
+    var = sum(float(e @ e) for e in x)
+    if n < 4 or var <= 0:
+        return 0
+    for lag in range(1, n // 4 + 1):
+        if sum(float(e[:-lag] @ e[lag:]) for e in x) <= 0.0:
+            return lag
+    return n // 4
+
+
+def _autocorrelation_time(e: NDArray, m: int) -> float:
+    """1 + 2 sum_(l=1..m) (1 - l / (m + 1)) rho_l of the residual e along its rows, at least 1."""
+    e = np.asarray(e, float) - np.mean(e)
+    var = float(e @ e)
+    if var <= 0 or m < 1:
+        return 1.0
+    tau = 1.0 + 2.0 * sum((1.0 - lag / (m + 1.0)) * float(e[:-lag] @ e[lag:]) / var for lag in range(1, min(m, len(e) - 1) + 1))
+    return max(tau, 1.0)
 
 
 def schedule_from_keyframes(static: list[KeyframeFit], times_s: NDArray) -> NDArray:
