@@ -190,7 +190,8 @@ def test_video_input_every_other_frame(tmp_path):
 def test_real_photos_give_a_plausible_shape_or_a_clear_error(name, tmp_path):
     """Two real photos by another lab (downscaled to 1000x750, MIT licence): a plausible shape with the
     bend the photo shows (the authors' 136 degrees for P070 is their own method's, not ground truth), or
-    a clear exit 1. At full resolution P070 reads 137.5 degrees (docs/extract.md)."""
+    a clear exit 1. At full resolution P070's centreline turns by 137.7 degrees, its end nodes' r_x by
+    145.3 (docs/extract.md)."""
     folder = HARD / "real_tutla53" / name
     case = json.loads((folder / "case.json").read_text())
     o = case["options"]

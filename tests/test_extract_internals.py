@@ -72,6 +72,34 @@ def test_annulus_sector_centreline_is_its_mean_radius():
     assert length == pytest.approx(0.5 * (r_in + r_out) * np.radians(70), rel=0.005)
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_one_sided_notches_leave_the_centreline_smooth_and_centred(seed):
+    """A bent tube 98 px thick whose outer side has a notch every 30 px, 12 px wide and 3-12 % of the
+    thickness deep (the thread of the real photo P070, which stopped with a residual of 0.33 H): a
+    shallow notch passed the thickness test and moved the centre by half its depth, the nearly unsmoothed
+    growth passes turned that into a kink and the next pass's normals into a loop (here 3.8 and 21
+    degrees of turn over 5 px, 3.9 and 5.1 px off the mean radius). Each side's crossings are now held
+    to that side's own running median: within 2 px, and no turn of more than 1.5 degrees."""
+    rng = np.random.default_rng(seed)
+    centre, r_in, r_out = np.array([400.0, 420.0]), 250.0, 348.0
+    angles = np.linspace(np.radians(200), np.radians(340), 1400)
+    pitch, width = 30.0 / r_out, 12.0 / r_out
+    phase = (angles - angles[0]) % pitch
+    which = ((angles - angles[0]) // pitch).astype(int)
+    depth = rng.uniform(0.03, 0.12, which.max() + 1)[which] * (r_out - r_in) * np.sin(np.pi * phase / width)
+    depth[phase >= width] = 0.0
+    ring = np.stack([np.cos(angles), np.sin(angles)], 1)
+    cover = _coverage_mask((480, 800), np.concatenate([centre + (r_out - depth)[:, None] * ring,
+                                                       (centre + r_in * ring)[::-1]]))
+    images, mask = _edge_images(cover)
+    line = find_centreline(images, mask, "notched")
+    radius = np.linalg.norm(line.points - centre, axis=1)
+    assert np.abs(radius[20:-20] - 0.5 * (r_in + r_out)).max() < 2.0
+    step = np.diff(line.points, axis=0)
+    turn = np.convolve(np.diff(np.unwrap(np.arctan2(step[:, 1], step[:, 0]))), np.ones(5) / 5, "same")
+    assert np.degrees(np.abs(turn)).max() < 1.5
+
+
 def test_coverage_is_the_share_of_the_mask_the_centreline_explains():
     mask = np.zeros((200, 400), np.uint8)
     mask[80:120, 50:350] = 255

@@ -163,6 +163,9 @@ def _recentre(images: EdgeImages, q, t, reach, pleated, smooth, params: Centreli
     local = ndimage.median_filter(np.where(ok, a + b, np.nanmedian(a + b)), size=2 * window + 1, mode="nearest")
     ok &= np.abs(a + b - local) < params.thickness_outlier * local
     ok &= np.abs(a - b) < 0.5 * local  # a move of more than a quarter thickness is an end-face artefact
+    for side, d in ((1, a), (-1, b)):
+        if side != pleated:
+            ok &= _on_own_run(d, ok, 2 * window + 1, params.side_outlier * local)
     s = arc_length(q)
     margin = 2.0 + 0.05 * float(np.nanmedian(local))
     ok &= (s > margin) & (s < s[-1] - margin)  # samples on an end face have no cross-section
@@ -171,6 +174,22 @@ def _recentre(images: EdgeImages, q, t, reach, pleated, smooth, params: Centreli
     centre = q + (0.5 * (a - b))[:, None] * nrm
     q2, t2 = resample(centre[ok], params.coarse_step_px, smooth)
     return q2, t2, (a + b)[ok], pleated
+
+
+def _on_own_run(d: NDArray, ok: NDArray, size: int, tolerance: NDArray) -> NDArray:
+    """Whether each edge distance of one side (n,) lies within `tolerance` (n,) of that side's running
+    median over `size` samples (taken over the `ok` samples, the others filled in linearly).
+
+    A one-sided notch (the thread of the real photo P070, 4-9 % of the thickness deep) shortens one side
+    only: the cross-section passes the thickness test (8 %) while its centre moves by half the notch's
+    depth. The later growth passes barely smooth the re-centred points, so such a sample made a kink,
+    the next pass's normals followed the kink, and the centreline grew a loop of 0.3 H (P070 stopped
+    with a residual of 0.33 H). A median follows a side that moves steadily off the centre (a growing
+    end before it is re-centred) exactly, and a step (a thinner cap) beyond a few samples."""
+    if ok.sum() < 3:
+        return np.ones(len(d), bool)
+    run = ndimage.median_filter(fill_gaps(np.where(ok, d, np.nan)), size=size, mode="nearest")
+    return np.abs(d - run) < tolerance
 
 
 def _extend_to_face(images: EdgeImages, q, span, reach, thickness, params: CentrelineParams, curvature=1.0,

@@ -126,6 +126,9 @@ class CentrelineParams:
     side_alignment: float = 0.9
     #: A cross-section this much thinner or thicker than its neighbours (relative) is left out.
     thickness_outlier: float = 0.08
+    #: A crossing on a smooth side further than this share of the thickness from that side's own running
+    #: median is left out too (a one-sided notch: a thread, a scratch; it moves the centre by half its depth).
+    side_outlier: float = 0.04
 
 
 @dataclass(frozen=True)
