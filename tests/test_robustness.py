@@ -90,7 +90,8 @@ def test_a_full_tmpfs_ends_the_run_with_exit_1(ws, scratch, which):
 
 # --- signals: exit 130/143/129 within 2 s, logs closed, the earlier run untouched ------------------
 def _slow_plan(ws) -> bytes:
-    """Example 2 with 1e-7 s steps: about a minute of forward check, to be interrupted in the middle."""
+    """Example 2 with 1e-7 s steps: 100 000 forward steps and as many of the pressure-only check (about
+    3 s here: the forward check from about 0.8 s to 2.3 s), to be interrupted in the middle (at 1.5 s)."""
     text = (ws.plans["example2"] / "plan.yaml").read_text()
     lines = [("  time_step_s: 1.0e-07" if line.strip().startswith("time_step_s:") else line) for line in text.splitlines()]
     return ("\n".join(lines) + "\n").encode()
@@ -100,7 +101,7 @@ def _slow_plan(ws) -> bytes:
 def test_a_signal_stops_a_run_within_2_s(ws, scratch, sig, code):
     case = generate.Case(91000 + code, "signal", "control", ["control", "in/plan.yaml", "--out", "out", "-q"],
                          f"{sig} mid-run", {"in/plan.yaml": _slow_plan(ws)}, [(str(ws.good_run), "out")],
-                         signal=(sig, 4.0))
+                         signal=(sig, 1.5))
     o = oracle.run_case(case, scratch, keep=True)
     assert_clean(o, {code})
     assert o.stop_s is not None and o.stop_s < oracle.STOP_S
