@@ -30,6 +30,8 @@ the plan to fit them with (PNG, 640x480 at 3500 px/m like ``pneunet``):
   then a linear fall to 0.8 P at 100 ms (P = 280 kPa); photos at t = 0, 25, 50, 75, 100 ms.
 - ``pneunet_two_groups``: two lines, ``base`` (the 4 chambers nearest the clamp) rising first to
   280 kPa and falling back to 60 %, ``tip`` rising later to 160 kPa; the same photo times.
+- ``pneunet_two_kinks``: two lines with piecewise-linear (kinked) pressures, photographed every 0.15 s
+  until 1.05 s (``render.py two_kinks`` renders it alone).
 - ``pneunet_static``: static equilibria at 0, 50, ..., 350 kPa, one photo a second (``frames.csv``
   has a ``pressure_pa`` column).
 
@@ -409,6 +411,25 @@ class RiseThenLinear:
                 "end_s": self.t_end, "end_pa": self.end_pa, "function": self.text()}
 
 
+class PiecewiseLinear:
+    """p(t) linear between the corners (t_i, p_i), held at the first / last value outside them; t in s,
+    p in Pa (gauge). The kinks (a jump of p'(t) at a corner) are what a smooth schedule cannot follow."""
+
+    def __init__(self, corners):
+        self.corners = [(float(t), float(v)) for t, v in corners]
+
+    def __call__(self, t):
+        ts, ps = zip(*self.corners)
+        return np.interp(np.asarray(t, float), ts, ps)
+
+    def text(self) -> str:
+        pts = ", ".join(f"({t:g} s, {v / 1e3:g} kPa)" for t, v in self.corners)
+        return f"p(t) piecewise linear through {pts}, held outside them"
+
+    def as_dict(self) -> dict:
+        return {"kind": "piecewise_linear", "corners_s_pa": [list(c) for c in self.corners], "function": self.text()}
+
+
 def pneunet_section(lines=("main",) * 8) -> SimpleNamespace:
     """The chambers of sample_images/pneunet/plan.yaml as a pressure section (one supply line per name)."""
     chambers = [SimpleNamespace(x1_start_m=a, x1_end_m=b, offset_m=CHAMBER_OFFSET_M, height_m=CHAMBER_HEIGHT_M,
@@ -697,6 +718,28 @@ def render_pneunet_two_lines(folder: Path = HERE / "pneunet_two_lines", seed: in
         dynamic_history_entry(histories, layout.channel_names, t_end), lines, sample_interval_s=1e-3)
 
 
+#: Two independent lines with kinked (piecewise-linear) histories, not the minimum-jerk-like rises of the other
+#: sets: base rises linearly to 250 kPa by 0.4 s, holds, drops linearly to 150 kPa from 0.6 s to 0.8 s and holds;
+#: tip is zero until 0.2 s, rises linearly to 180 kPa by 0.7 s and holds; photographed every 0.15 s until
+#: 1.05 s (photo times off the kinks; both lines held for 0.25 s by the last one).
+TWO_KINK_CORNERS = (((0.0, 0.0), (0.4, 2.5e5), (0.6, 2.5e5), (0.8, 1.5e5)), ((0.0, 0.0), (0.2, 0.0), (0.7, 1.8e5)))
+TWO_KINK_PHOTO_TIMES_S = np.round(np.arange(8) * 0.15, 9)
+
+
+def render_pneunet_two_kinks(folder: Path = HERE / "pneunet_two_kinks", seed: int = 20257) -> dict:
+    t_end = float(TWO_KINK_PHOTO_TIMES_S[-1])
+    histories = [PiecewiseLinear(c) for c in TWO_KINK_CORNERS]
+    lines = ("base",) * 4 + ("tip",) * 4
+    mesh, _, layout, qs, _ = simulate_pneunet(histories, lines, times_s=TWO_KINK_PHOTO_TIMES_S)
+    return render_pressure_set(
+        folder, "PneuNet actuator with two supply lines (base: the 4 chambers nearest the clamp, tip: the other "
+        "4) inflated from rest by piecewise-linear (kinked) pressures: base linear to 250 kPa by 0.4 s, held, "
+        "linear down to 150 kPa from 0.6 s to 0.8 s, held; tip zero until 0.2 s, linear to 180 kPa by 0.7 s, "
+        "held; photographed every 0.15 s", mesh, layout, TWO_KINK_PHOTO_TIMES_S, qs, seed,
+        {n: h(TWO_KINK_PHOTO_TIMES_S) for n, h in zip(layout.channel_names, histories)},
+        dynamic_history_entry(histories, layout.channel_names, t_end), lines, sample_interval_s=1e-3)
+
+
 #: The calibration set: an actuator softer than the plan's guess (the paper's silicone, 1.2 MPa), photographed
 #: at rest after each pressure step, and the same states measured as a bending table with a protractor.
 CALIBRATION_MATERIAL = replace(PNEUNET_MATERIAL, youngs_modulus_pa=8.0e5)
@@ -734,14 +777,17 @@ def render_pneunet_calibration(folder: Path = HERE / "pneunet_calibration", seed
 
 def render_pressure() -> None:
     for render_set in (render_pneunet_dynamic, render_pneunet_two_groups, render_pneunet_static, render_pneunet_ramp,
-                       render_pneunet_calibration, render_pneunet_two_lines):
+                       render_pneunet_calibration, render_pneunet_two_lines,
+                       render_pneunet_two_kinks):
         render_set()
 
 
 if __name__ == "__main__":
     what = sys.argv[1] if len(sys.argv) > 1 else "classic"
-    if what not in ("classic", "pressure", "all"):
-        sys.exit("usage: python sample_images/render.py [classic | pressure | all]")
+    if what not in ("classic", "pressure", "all", "two_kinks"):
+        sys.exit("usage: python sample_images/render.py [classic | pressure | all | two_kinks]")
+    if what == "two_kinks":
+        render_pneunet_two_kinks()
     if what in ("classic", "all"):
         render_all()
     if what in ("pressure", "all"):

@@ -21,7 +21,8 @@ from msc.pipeline.integrate import Loads, integrate, solve_static
 from msc.pipeline.pressure import build_layout
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_images"
-SETS = ("pneunet_dynamic", "pneunet_two_groups", "pneunet_static", "pneunet_ramp", "pneunet_calibration")
+SETS = ("pneunet_dynamic", "pneunet_two_groups", "pneunet_static", "pneunet_ramp", "pneunet_calibration",
+        "pneunet_two_kinks")
 
 
 def load(name: str) -> SimpleNamespace:
@@ -109,11 +110,13 @@ def test_stored_tip_rotations_and_the_range_reached(photo_set):
     np.testing.assert_allclose(rotations, [f["tip_rotation_deg"] for f in s.truth["frames"]], atol=1e-3)
     soft = s.folder.name == "pneunet_calibration"  # E = 0.8 MPa: 1.5 x the sag of the others
     assert (8.0 < rotations[0] < 11.0) if soft else (5.0 < rotations[0] < 8.0)  # the rest photo sags (6.3 deg)
-    if s.folder.name != "pneunet_two_groups":
+    if s.folder.name == "pneunet_two_kinks":  # the base line falls back to 150 kPa: 46 deg at the end
+        assert 40.0 < rotations[-1] < 60.0
+    elif s.folder.name != "pneunet_two_groups":
         assert 60.0 < rotations[-1] < 120.0
 
 
-@pytest.mark.parametrize("name", ["pneunet_dynamic", "pneunet_two_groups"])
+@pytest.mark.parametrize("name", ["pneunet_dynamic", "pneunet_two_groups", "pneunet_two_kinks"])
 def test_photo_zero_is_the_static_sag_at_zero_pressure(name):
     s = load(name)
     mesh, model, _ = simulation_model(s.truth)
