@@ -215,6 +215,13 @@ def _table(s: dict, plan_path: Path, out: Path) -> None:
     if "max_pressure_pa" in s:
         rows += [
             ("pressure method", s.get("pressure_method")),
+        ]
+        fit = s.get("pressure_fit") or {}
+        if s.get("pressure_method") == "fit" and fit.get("fit_to"):
+            how = fit["fit_to"] if not fit.get("dynamic") else \
+                f"{fit['fit_to']} (penalty {fit.get('penalty')}, smoothness {fit.get('smoothness'):.3g})"
+            rows.append(("pressure fit to", how))
+        rows += [
             ("max pressure (Pa)", s["max_pressure_pa"]),
             ("share the pressure leaves unexplained", s.get("pressure_residual")),
             ("pressure-only tracking error (m)", s.get("pressure_tracking_error_m")),

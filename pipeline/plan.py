@@ -198,9 +198,10 @@ class PressurePointSpec(_Section):
 class FitSpec(_Section):
     """pressure.method fit: the pressures solved as the unknowns with the model in the loop."""
 
-    # what the photos are compared with: the node positions (default) or the reconstructed point
-    # cloud itself (its least-squares metric, stored per frame in shapes.json)
-    fit_to: Literal["positions", "points"] = "positions"
+    # what the photos are compared with: the reconstructed point cloud itself (its least-squares
+    # metric, stored per frame in shapes.json by msc reconstruct) or the node positions; default
+    # (unset): points when every keyframe's frame carries them, else positions (docs/pressure.md)
+    fit_to: Literal["positions", "points"] | None = None
     # weight of the gradient residuals (r_x, r_y times the element length, m) against the positions
     gradient_weight: float = Field(0.0, ge=0.0, le=1e6)
     # the dynamic fit: a schedule p(t) whose pressure-only simulation passes through the keyframes at
@@ -210,7 +211,7 @@ class FitSpec(_Section):
     # the smoothness prior of p(t): differences (second differences of the spline coefficients, its
     # strength depends on the knots; the default for positions), curvature / jerk (the integral of
     # (d2p/dt2)^2 / (d3p/dt3)^2 over the run, dimensionless, independent of the knots; jerk is the default
-    # for points: docs/pressure.md)
+    # for points, differences for positions: docs/pressure.md)
     penalty: Literal["differences", "curvature", "jerk"] | None = None
     # weight of that penalty; default 1e-3 for positions (differences), 1e-5 for points with
     # differences, 3e-11 for jerk, 1e-9 for curvature (docs/pressure.md)

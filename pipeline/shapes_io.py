@@ -557,21 +557,23 @@ def read_frame_columns(path: Path | str) -> dict[str, np.ndarray]:
 POINT_FIELDS = ("x1_m", "x2_m", "x_m", "y_m", "weight")
 
 
-def read_frame_points(path: Path | str) -> list[NDArray] | None:
+def read_frame_points(path: Path | str, frames: Sequence[int] | None = None) -> list[NDArray] | None:
     """The per-frame ``points`` of a shapes.json: one (n_p, 5) array [x1, x2, x, y, weight] per frame (m;
-    weight > 0), or None for a file written without them. A frame without them, fields of unequal
+    weight > 0), or None for a file written without them. frames: only those frames (indices into
+    ``frames``), in that order (None: all). A frame without them, fields of unequal
     lengths, fewer than MIN_FRAME_POINTS points, a value that is not a finite number or a weight that
     is not positive is an InputFileError naming the frame and the field."""
     path = Path(path)
     doc = _load_json(path, "shapes")
-    frames = doc.get("frames")
-    if not isinstance(frames, list):
+    all_frames = doc.get("frames")
+    if not isinstance(all_frames, list):
         raise InputFileError(f"{path}: field frames must be a non-empty list")
-    per_frame = [fr.get("points") if isinstance(fr, dict) else None for fr in frames]
+    per_frame = [fr.get("points") if isinstance(fr, dict) else None for fr in all_frames]
     if all(p is None for p in per_frame):
         return None
     out = []
-    for k, entry in enumerate(per_frame):
+    for k in (range(len(per_frame)) if frames is None else frames):
+        entry = per_frame[k]
         name = f"frames[{k}].points"
         if not isinstance(entry, dict):
             raise InputFileError(f"{path}: field {name} is missing; every frame needs its points when one has "
@@ -592,6 +594,15 @@ def read_frame_points(path: Path | str) -> list[NDArray] | None:
             raise InputFileError(f"{path}: field {name}.weight must be positive")
         out.append(table)
     return out
+
+
+def frames_with_points(path: Path | str) -> list[bool]:
+    """Per frame of a shapes.json, whether it carries a ``points`` entry (not checked: read_frame_points)."""
+    path = Path(path)
+    frames = _load_json(path, "shapes").get("frames")
+    if not isinstance(frames, list):
+        raise InputFileError(f"{path}: field frames must be a non-empty list")
+    return [isinstance(fr, dict) and fr.get("points") is not None for fr in frames]
 
 
 #: Fewest points a frame's ``points`` may hold (a handful per element of the coarsest mesh).

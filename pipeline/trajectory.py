@@ -368,18 +368,23 @@ def build_constraints(plan: Plan, mesh: Mesh, keyframes: NodalFrames | None = No
 
 
 def _keyframe_points(plan: Plan, idx: list[int]) -> tuple:
-    """The measured points of the keyframes (shapes_io.read_frame_points) when the pressure fit is to use
-    them (pressure.fit.fit_to: points), else (); () too for a shapes file without them (the pressure
-    stage says so)."""
-    if plan.pressure is None or plan.pressure.fit.fit_to != "points":
+    """The measured points of the keyframes (shapes_io.read_frame_points) when the pressure fit may use
+    them (pressure.fit.fit_to: points, or unset: points when every keyframe carries them), else ();
+    () too for a shapes file without them (with fit_to: points the pressure stage says so)."""
+    if plan.pressure is None or plan.pressure.fit.fit_to == "positions":
         return ()
-    from .shapes_io import InputFileError, read_frame_points
+    from .shapes_io import InputFileError, frames_with_points, read_frame_points
 
+    path = plan.resolve(plan.motion.keyframes.shapes)
     try:
-        points = read_frame_points(plan.resolve(plan.motion.keyframes.shapes))
+        if plan.pressure.fit.fit_to is None:
+            present = frames_with_points(path)
+            if not all(present[i] for i in idx):
+                return ()  # the default falls back to fit_to: positions
+        points = read_frame_points(path, idx)
     except InputFileError as exc:
         raise InputError(str(exc)) from None
-    return () if points is None else tuple(points[i] for i in idx)
+    return () if points is None else tuple(points)
 
 
 def plan_thickness(plan: Plan, q: NDArray, source) -> NDArray:

@@ -127,6 +127,27 @@ def test_fit_to_points_without_points_is_one_line_and_exit_1(reconstructed, tmp_
     assert len(lines) == 1 and "fit_to: points needs the measured points" in lines[0] and "Traceback" not in r.output
 
 
+def test_default_fit_to_falls_back_to_positions_without_points(reconstructed, tmp_path):
+    """fit_to unset: points when every keyframe carries them, else positions (no error), and the summary
+    and the printed table say which."""
+    plan = (ROOT / "sample_images" / "pneunet_static" / "plan.yaml").read_text().replace("elements: 16", "elements: 8")
+    assert "fit_to" not in plan
+    doc = json.loads(reconstructed.read_text())
+    for with_points in (True, False):
+        folder = tmp_path / str(with_points)
+        folder.mkdir()
+        if not with_points:
+            del doc["frames"][1]["points"]
+        (folder / "shapes.json").write_text(json.dumps(doc))
+        (folder / "plan.yaml").write_text(plan)
+        r = runner.invoke(app, ["control", str(folder / "plan.yaml"), "--out", str(folder / "run"), "--no-log"])
+        assert r.exit_code == 0, r.output
+        expected = "points" if with_points else "positions"
+        summary = json.loads((folder / "run" / "summary.json").read_text())
+        assert summary["pressure_fit"]["fit_to"] == expected
+        assert any(line.split()[:4] == ["pressure", "fit", "to", expected] for line in r.output.splitlines()), r.output
+
+
 def test_point_rows_correlated_along_the_body_widen_the_covariance(monkeypatch):
     """fit_to: points' covariance counts a photo's rows as n_k / tau_k independent ones (fit._schedule_covariance):
     white residuals give tau = 1 and the classical term back; residuals correlated along the body (AR(1),

@@ -162,7 +162,8 @@ def _fit(model: BeamModel, support: NDArray, actuation: ActuationForces, layout:
     min_pa, max_pa, rate = _check_bounds(section)
     W = residual_map(mesh, support, float(_field(opts, "gradient_weight", 0.0)))
     observations = None
-    if _field(opts, "fit_to", "positions") == "points":
+    fit_to = resolve_fit_to(opts, keyframes)
+    if fit_to == "points":
         if len(keyframes.points) != len(keyframes.times_s):
             raise ValueError("pressure.fit.fit_to: points needs the measured points in the shapes file "
                              "(frames[k].points, written by msc reconstruct); this one has none: re-run msc "
@@ -173,18 +174,19 @@ def _fit(model: BeamModel, support: NDArray, actuation: ActuationForces, layout:
                               keyframes.frames, observations)
     for f in static:
         recorder.values("pressure/keyframe_fit", f.summary(), time_s=f.time_s)
-    info: dict[str, Any] = {"dynamic": False}
+    info: dict[str, Any] = {"dynamic": False, "fit_to": fit_to}
     start = static[0].q
     report = [f.summary() for f in static]
     if bool(_field(opts, "dynamic", True)) and len(keyframes.times_s) >= 2:
         sched = dynamic_fit(model, support, layout, keyframes.times_s, keyframes.q, W, static, step_s, min_pa, max_pa,
-                            int(_field(opts, "knots_per_interval", 3)), _smoothness(opts),
-                            int(_field(opts, "max_iterations", 40)), rho_inf, damping, observations, _penalty(opts))
+                            int(_field(opts, "knots_per_interval", 3)), _smoothness(opts, fit_to),
+                            int(_field(opts, "max_iterations", 40)), rho_inf, damping, observations,
+                            _penalty(opts, fit_to))
         p = sched.pressures(times)
         start = sched.simulation.q[0]
         info = {"dynamic": True, "evaluations": sched.iterations, "cost": sched.cost, "message": sched.message,
                 "fit_step_s": float(sched.simulation.t[1] - sched.simulation.t[0]), "knots_s": sched.knots.tolist(),
-                "fit_to": _field(opts, "fit_to", "positions"), "penalty": _penalty(opts), "smoothness": _smoothness(opts)}
+                "fit_to": fit_to, "penalty": _penalty(opts, fit_to), "smoothness": _smoothness(opts, fit_to)}
         # the verdict of a keyframe is the schedule's: its simulation against the photo (the quasi-static
         # misfit of a photo taken in motion says nothing about the dynamic schedule)
         tol = REACHABLE_FRACTION_OF_L * mesh.length_m if _field(opts, "reachable_tolerance_m") is None \
@@ -209,29 +211,41 @@ def _fit(model: BeamModel, support: NDArray, actuation: ActuationForces, layout:
                    method="fit", keyframes=report, fit_info=info), start
 
 
-#: Default smoothness prior of the dynamic fit per fit_to, and its default weight per prior. pneunet_two_lines
+#: Default smoothness prior of the dynamic fit per fit_to (itself points by default when every keyframe carries
+#: its measured points, resolve_fit_to), and its default weight per prior. pneunet_two_lines
 #: (640x480 photos), worst keyframe in % of the peak: positions with differences at 1e-3 / 1e-5: 2.3 / 4.2
 #: (the labelling's tangential noise needs the prior); points with differences at 1e-3 / 1e-5: 3.9 / 1.1
 #: (the prior's own bias, 2.5 % on exact shapes at 1e-3); points with jerk at 1e-12 / 1e-11 / 3e-11 / 1e-10
 #: / 1e-9: 1.09 / 0.47 / 0.38 / 0.47 / 0.54 (exact shapes at 1e-11: 0.18), the same at 2 / 5 knots per
 #: interval: 0.32 / 0.60. With differences (or curvature) a photo fixes about p(t_k) - lag p'(t_k) and the
 #: rate at t_k is nearly free, which amplifies the photos' error about 5x; the jerk penalty ties the rate
-#: to the neighbouring photos without pulling the ramps' curvature (docs/pressure.md).
+#: to the neighbouring photos without pulling the ramps' curvature (docs/pressure.md). Kinked, piecewise-linear
+#: histories (pneunet_two_kinks): 2.6 % with this default, 2.6 % on its exact shapes too (the smooth
+#: schedule's miss); no other prior or strength measured does better there (docs/pressure.md).
 DEFAULT_PENALTY = {"positions": "differences", "points": "jerk"}
 DEFAULT_SMOOTHNESS = {"differences": {"positions": 1e-3, "points": 1e-5}, "curvature": 1e-9, "jerk": 3e-11}
 
 
-def _penalty(opts) -> str:
+def resolve_fit_to(opts, keyframes: Keyframes) -> str:
+    """pressure.fit.fit_to as given, or unset: points when every keyframe carries its measured points
+    (shapes.json frames[k].points, written by msc reconstruct), else positions."""
+    value = _field(opts, "fit_to")
+    if value is not None:
+        return str(value)
+    return "points" if len(keyframes.times_s) and len(keyframes.points) == len(keyframes.times_s) else "positions"
+
+
+def _penalty(opts, fit_to: str) -> str:
     value = _field(opts, "penalty")
-    return DEFAULT_PENALTY[_field(opts, "fit_to", "positions")] if value is None else str(value)
+    return DEFAULT_PENALTY[fit_to] if value is None else str(value)
 
 
-def _smoothness(opts) -> float:
+def _smoothness(opts, fit_to: str) -> float:
     value = _field(opts, "smoothness")
     if value is not None:
         return float(value)
-    default = DEFAULT_SMOOTHNESS[_penalty(opts)]
-    return default[_field(opts, "fit_to", "positions")] if isinstance(default, dict) else default
+    default = DEFAULT_SMOOTHNESS[_penalty(opts, fit_to)]
+    return default[fit_to] if isinstance(default, dict) else default
 
 
 def point_targets(mesh, keyframes: Keyframes) -> list:
