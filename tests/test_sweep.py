@@ -393,6 +393,10 @@ def test_each_run_reconstructs_the_photos_with_its_own_noise(tmp_path):
     assert "0.5 px of photo noise" in doc["warnings"][-1]
     nominal = materialize(prepared.runs[0], prepared.bundle, tmp_path / "run0")
     assert nominal.body.material.youngs_modulus_pa == 1.2e6
+    # the measured points go in too, with the run's noise (the pressure fit's default fit_to: points uses them)
+    base = json.loads((tmp_path / "run0" / "shapes.json").read_text(encoding="utf-8"))
+    assert all(f.get("points") for f in doc["frames"]) and all(f.get("points") for f in base["frames"])
+    assert doc["frames"][1]["points"]["x_m"] != base["frames"][1]["points"]["x_m"]
 
 
 def test_ctrl_c_keeps_the_finished_rows_and_resume_runs_the_rest(client, tmp_path):

@@ -78,6 +78,13 @@ class RunInput:
 
 def reconstruct_photos(photos: PhotoSource, noise_px: float, seed: int):
     """The photos' shapes (NodalFrames) with noise_px of photo noise; InputError if implausible."""
+    return reconstruct_photos_and_points(photos, noise_px, seed)[0]
+
+
+def reconstruct_photos_and_points(photos: PhotoSource, noise_px: float, seed: int):
+    """(shapes, the perturbed PointCloud they were fitted to): the points go into the run's shapes.json
+    like msc reconstruct's (frames[k].points), so the run's pressure fit sees them (fit_to: points by
+    default) with the same photo noise as its nodes."""
     from ..reconstruct import check_shapes, reconstruct
     from .noise import perturb_cloud
 
@@ -87,7 +94,7 @@ def reconstruct_photos(photos: PhotoSource, noise_px: float, seed: int):
     if report.errors:
         raise InputError(f"the shapes reconstructed with {noise_px:g} px of photo noise are implausible: "
                          f"{report.errors[0]}")
-    return frames
+    return frames, cloud
 
 
 def materialize(run: RunInput, bundle: Bundle, folder: Path):
@@ -101,13 +108,13 @@ def materialize(run: RunInput, bundle: Bundle, folder: Path):
     for name, data in bundle.files.items():
         (folder / name).write_bytes(data)
     if bundle.photos is not None:
-        frames = reconstruct_photos(bundle.photos, run.photo_noise_px, run.noise_seed)
+        frames, cloud = reconstruct_photos_and_points(bundle.photos, run.photo_noise_px, run.noise_seed)
         notes = list(bundle.photos.warnings)
         if run.photo_noise_px > 0:
             notes.append(f"msc sweep: {run.photo_noise_px:g} px of photo noise (seed {run.noise_seed}, correlation "
                          f"{bundle.photos.correlation_px:g} px) added to the extracted points")
         write_shapes(folder / bundle.shapes_name, frames, source=bundle.photos.source,
-                     frame_info=list(bundle.photos.frame_info) or None, warnings=notes)
+                     frame_info=list(bundle.photos.frame_info) or None, warnings=notes, points=cloud)
     plan_path = folder / "plan.yaml"
     plan_path.write_text(run.plan_text, encoding="utf-8")
     return parse_plan(run.plan_text, plan_path)
