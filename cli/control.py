@@ -121,7 +121,9 @@ def control(
                 with context as rec:
                     result = run_module.run_plan(plan, staged.path, rec if rec is not None else recorder, progress,
                                                  figures=fmt, provenance=info, figure_process=figure_process)
-        recorder = None  # closed by its with block
+            recorder = None  # closed by its with block
+            if figure_process is not None:  # drawn while the logs closed; every file is there from here on
+                figure_process.wait()
         staged.commit()
     except Interrupted:
         _close(recorder)

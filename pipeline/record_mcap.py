@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 import zstandard
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
@@ -232,12 +233,19 @@ _ROWS_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=True)
 
 def _json_rows(a: np.ndarray) -> list[str]:
     """The JSON text of each element (1-D) or of each row's numbers without brackets (2-D) of a float
-    array: what json.dumps writes for them (repr floats, NaN, Infinity), in one encoder call."""
-    if a.ndim == 1:
-        return _ROWS_ENCODER.encode(a.tolist())[1:-1].split(",") if len(a) else []
-    if a.shape[1] == 0:
+    array, in one encoder call: shortest round-trip floats (every float64 read back exactly). Finite
+    arrays go through orjson (17x json's speed on the demo's 1001 x 102 series, a third of its logging
+    time; it writes 1e-5 as 0.00001, the same number); json writes any with NaN or Infinity (orjson
+    would write null)."""
+    if len(a) == 0:
+        return []
+    if a.ndim == 2 and a.shape[1] == 0:
         return [""] * len(a)
-    return _ROWS_ENCODER.encode(a.tolist())[2:-2].split("],[") if len(a) else []
+    if np.isfinite(a).all():
+        text = orjson.dumps(np.ascontiguousarray(a, dtype=np.float64), option=orjson.OPT_SERIALIZE_NUMPY).decode()
+    else:
+        text = _ROWS_ENCODER.encode(a.tolist())
+    return text[1:-1].split(",") if a.ndim == 1 else text[2:-2].split("],[")
 
 
 def _stamp(time_s: float | None) -> dict:

@@ -92,8 +92,9 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
     is false). provenance: ``pipeline.record_files.provenance(...)`` records of this run (run id, plan
     and input hashes; the logs' own when the recorder came from ``open_recorders``), for summary.json
     and pressure.json; made here from the plan's inputs when neither gives them. figure_process: a
-    ``figure_process.FigureProcess`` that draws the figures beside the rest of the run (they are all
-    written when run_plan returns, as without it).
+    ``figure_process.FigureProcess`` that draws the figures beside the rest of the run: run_plan
+    returns when it has handed them all over, and the caller waits for them with
+    ``figure_process.wait()`` (msc control: after closing the logs, before filing the run folder).
     """
     out_dir = Path(out_dir)
     figures = figure_format(plan, figures)
@@ -268,8 +269,6 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
     # --- outputs ---------------------------------------------------------------------------------
     with stage("outputs"):
         files = _write_outputs(plan, out_dir, mesh, actuation, tracking, figures, figure_files)
-        if figure_process is not None:  # the figures drawn beside the rest: every file is there from here on
-            figure_process.wait()
     summary["stage_seconds"] = {k: round(v, 6) for k, v in seconds.items()}
     summary = clean_numbers(summary)
     atomic.write_text(out_dir / "summary.json", json.dumps(summary, indent=2) + "\n")

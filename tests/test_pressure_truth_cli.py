@@ -6,6 +6,7 @@ one at the photo times, and the body it drives with the true shapes."""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -27,8 +28,8 @@ def run_set(name: str, folder: Path, fit: str = "") -> tuple[dict, dict]:
     r = runner.invoke(app, ["reconstruct", str(src), "--length", "0.112", "--elements", "16",
                             "--out", str(folder / "shapes.json"), "--no-log", "-q"])
     assert r.exit_code == 0, r.output
-    plan = (src / "plan.yaml").read_text().replace("solver: {time_step_s: 1.0e-4}",
-                                                  "solver: {time_step_s: 1.0e-4, forward_check: false}")
+    plan = re.sub(r"solver: \{time_step_s: ([0-9.e-]+)\}", r"solver: {time_step_s: \1, forward_check: false}",
+                  (src / "plan.yaml").read_text())
     assert "forward_check: false" in plan
     if fit:
         assert "  fit:" not in plan
