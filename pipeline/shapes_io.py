@@ -530,16 +530,20 @@ def write_shapes(path: Path | str, frames: NodalFrames, source: str = "", frame_
     return atomic_write_text(path, json.dumps(doc, indent=1, allow_nan=False) + "\n")
 
 
+def _frame_entries(path: Path, key: str) -> tuple[list, list]:
+    """A shapes.json's frames and each frame's entry ``key`` (None where a frame has none)."""
+    frames = _load_json(path, "shapes").get("frames")
+    if not isinstance(frames, list):
+        raise InputFileError(f"{path}: field frames must be a non-empty list")
+    return frames, [fr.get(key) if isinstance(fr, dict) else None for fr in frames]
+
+
 def read_frame_columns(path: Path | str) -> dict[str, np.ndarray]:
     """The per-frame ``columns`` of a shapes.json (the extra numeric frames.csv columns, e.g. pressure_pa):
     name -> (n_frames,) values in frame order; {} for files written without them. A column missing in
     some frames, or a value that is not a finite number, is an InputFileError naming the frame."""
     path = Path(path)
-    doc = _load_json(path, "shapes")
-    frames = doc.get("frames")
-    if not isinstance(frames, list):
-        raise InputFileError(f"{path}: field frames must be a non-empty list")
-    per_frame = [fr.get("columns") if isinstance(fr, dict) else None for fr in frames]
+    frames, per_frame = _frame_entries(path, "columns")
     if all(c is None for c in per_frame):
         return {}
     names = list(per_frame[0] or {})
@@ -564,11 +568,7 @@ def read_frame_points(path: Path | str, frames: Sequence[int] | None = None) -> 
     lengths, fewer than MIN_FRAME_POINTS points, a value that is not a finite number or a weight that
     is not positive is an InputFileError naming the frame and the field."""
     path = Path(path)
-    doc = _load_json(path, "shapes")
-    all_frames = doc.get("frames")
-    if not isinstance(all_frames, list):
-        raise InputFileError(f"{path}: field frames must be a non-empty list")
-    per_frame = [fr.get("points") if isinstance(fr, dict) else None for fr in all_frames]
+    _, per_frame = _frame_entries(path, "points")
     if all(p is None for p in per_frame):
         return None
     out = []
