@@ -561,18 +561,21 @@ def read_frame_columns(path: Path | str) -> dict[str, np.ndarray]:
 POINT_FIELDS = ("x1_m", "x2_m", "x_m", "y_m", "weight")
 
 
-def read_frame_points(path: Path | str, frames: Sequence[int] | None = None) -> list[NDArray] | None:
+def read_frame_points(path: Path | str, frames: Sequence[int] | None = None,
+                      require_all: bool = True) -> list[NDArray] | None:
     """The per-frame ``points`` of a shapes.json: one (n_p, 5) array [x1, x2, x, y, weight] per frame (m;
     weight > 0), or None for a file written without them. frames: only those frames (indices into
-    ``frames``), in that order (None: all). A frame without them, fields of unequal
+    ``frames``), in that order (None: all). require_all False: None also when one of those frames has
+    none (the caller falls back to something else); True: that is an error. A frame without them, fields of unequal
     lengths, fewer than MIN_FRAME_POINTS points, a value that is not a finite number or a weight that
     is not positive is an InputFileError naming the frame and the field."""
     path = Path(path)
     _, per_frame = _frame_entries(path, "points")
-    if all(p is None for p in per_frame):
+    wanted = range(len(per_frame)) if frames is None else frames
+    if all(p is None for p in per_frame) or (not require_all and any(per_frame[k] is None for k in wanted)):
         return None
     out = []
-    for k in (range(len(per_frame)) if frames is None else frames):
+    for k in wanted:
         entry = per_frame[k]
         name = f"frames[{k}].points"
         if not isinstance(entry, dict):
@@ -594,15 +597,6 @@ def read_frame_points(path: Path | str, frames: Sequence[int] | None = None) -> 
             raise InputFileError(f"{path}: field {name}.weight must be positive")
         out.append(table)
     return out
-
-
-def frames_with_points(path: Path | str) -> list[bool]:
-    """Per frame of a shapes.json, whether it carries a ``points`` entry (not checked: read_frame_points)."""
-    path = Path(path)
-    frames = _load_json(path, "shapes").get("frames")
-    if not isinstance(frames, list):
-        raise InputFileError(f"{path}: field frames must be a non-empty list")
-    return [isinstance(fr, dict) and fr.get("points") is not None for fr in frames]
 
 
 #: Fewest points a frame's ``points`` may hold (a handful per element of the coarsest mesh).

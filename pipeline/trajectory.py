@@ -373,15 +373,11 @@ def _keyframe_points(plan: Plan, idx: list[int]) -> tuple:
     () too for a shapes file without them (with fit_to: points the pressure stage says so)."""
     if plan.pressure is None or plan.pressure.fit.fit_to == "positions":
         return ()
-    from .shapes_io import InputFileError, frames_with_points, read_frame_points
+    from .shapes_io import InputFileError, read_frame_points
 
     path = plan.resolve(plan.motion.keyframes.shapes)
-    try:
-        if plan.pressure.fit.fit_to is None:
-            present = frames_with_points(path)
-            if not all(present[i] for i in idx):
-                return ()  # the default falls back to fit_to: positions
-        points = read_frame_points(path, idx)
+    try:  # unset fit_to: a keyframe without points makes the default fall back to positions
+        points = read_frame_points(path, idx, require_all=plan.pressure.fit.fit_to is not None)
     except InputFileError as exc:
         raise InputError(str(exc)) from None
     return () if points is None else tuple(points)

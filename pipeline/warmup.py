@@ -70,14 +70,14 @@ def preload_kernels() -> None:
     inverse), which would otherwise land in the first stage that calls it."""
     import numpy as np
 
-    from .ancf import Material, Mesh, build_model
+    from .ancf import Material, build_model
     from .dynamics import InverseOptions, forward_check, inverse_dynamics
     from .plan import parse_plan
-    from .trajectory import build_constraints, support_dofs_of
+    from .trajectory import build_constraints, build_mesh, support_dofs_of
 
     for text in _PRELOAD_PLANS:
         plan = parse_plan(text, "<preload plan>")
-        mesh = Mesh.straight(2, 0.5, 0.2, 0.015)
+        mesh = build_mesh(plan)
         model = build_model(mesh, Material())
         options = InverseOptions(time_step_s=2e-5)
         actuation = inverse_dynamics(model, build_constraints(plan, mesh), support_dofs_of(plan),

@@ -259,11 +259,21 @@ def test_sensitivity_table_shape_is_checked():
 def test_preload_reaches_the_inverse_kernels_of_both_constraint_kinds():
     """pipeline.warmup.preload_kernels (the head start of `msc control`) solves a partially and a fully
     constrained motion: afterwards the batch force kernel, the step loop and the resampling each hold
-    a compiled version, so the first real inverse in the process loads nothing."""
-    from msc.pipeline.ancf import compiled as element
-    from msc.pipeline.integrate import steps, tables
-    from msc.pipeline.warmup import preload_kernels
+    a compiled version, so the first real inverse in the process loads nothing. In a fresh interpreter
+    (in this one, earlier tests have called the kernels already), which holds none of them before."""
+    import json
+    import subprocess
+    import sys
 
-    preload_kernels()
-    for kernel in (element._forces_batch, steps.alpha_steps, tables.hermite5_into, tables.prescribed_rows_into):
-        assert kernel.signatures, kernel
+    script = (
+        "from msc.pipeline.ancf import compiled as element\n"
+        "from msc.pipeline.integrate import steps, tables\n"
+        "from msc.pipeline.warmup import preload_kernels\n"
+        "kernels = (element._forces_batch, steps.alpha_steps, tables.hermite5_into, tables.prescribed_rows_into)\n"
+        "before = [len(k.signatures) for k in kernels]\n"
+        "preload_kernels()\n"
+        "import json; print(json.dumps([before, [len(k.signatures) for k in kernels]]))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
+    before, after = json.loads(out.strip().splitlines()[-1])
+    assert before == [0, 0, 0, 0] and all(n >= 1 for n in after), out

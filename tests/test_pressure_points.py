@@ -148,13 +148,12 @@ def test_default_fit_to_falls_back_to_positions_without_points(reconstructed, tm
         assert any(line.split()[:4] == ["pressure", "fit", "to", expected] for line in r.output.splitlines()), r.output
 
 
-def test_point_rows_correlated_along_the_body_widen_the_covariance(monkeypatch):
+def test_point_rows_correlated_along_the_body_widen_the_covariance():
     """fit_to: points' covariance counts a photo's rows as n_k / tau_k independent ones (fit._schedule_covariance):
     white residuals give tau = 1 and the classical term back; residuals correlated along the body (AR(1),
     rho = 0.9, as smooth as an extraction's error) give tau near (1 + rho) / (1 - rho) = 19, so the classical
     term grows by tau and the whole (classical + per-photo sandwich, which on average already holds one tau,
     but noisily with six photos) grows 1.3-4x. The leverage adjustment of the per-photo sandwich (CR3) widens it."""
-    import msc.pipeline.pressure.fit as fit
     from msc.pipeline.pressure.fit import _autocorrelation_time, _correlation_length, _schedule_covariance
 
     rng = np.random.default_rng(3)
@@ -171,13 +170,12 @@ def test_point_rows_correlated_along_the_body_widen_the_covariance(monkeypatch):
     assert 8 <= m <= n // 4
     assert 8 < np.mean([_autocorrelation_time(e, m) for e in ar]) < 25
     with_leverage = [_schedule_covariance(J, r.ravel(), [n] * photos, along_body=True) for r in (white, ar)]
-    monkeypatch.setattr(fit, "CLUSTER_LEVERAGE", False)
     for r, lo, hi in ((white.ravel(), 0.9, 1.3), (ar.ravel(), 1.25, 5.0)):
         plain = _schedule_covariance(J, r, [n] * photos)
-        along = _schedule_covariance(J, r, [n] * photos, along_body=True)
+        along = _schedule_covariance(J, r, [n] * photos, along_body=True, leverage_adjusted=False)
         ratio = np.diag(along) / np.diag(plain)
         assert np.all(ratio > lo) and np.all(ratio < hi), ratio
     for r, adjusted in zip((white, ar), with_leverage):
-        along = _schedule_covariance(J, r.ravel(), [n] * photos, along_body=True)
+        along = _schedule_covariance(J, r.ravel(), [n] * photos, along_body=True, leverage_adjusted=False)
         ratio = np.diag(adjusted) / np.diag(along)
         assert np.all(ratio >= 1.0), ratio

@@ -336,7 +336,9 @@ def _forces_block(q, qd, qdd, t0, nb, layout, M_el, gravity, elastic, viscous, i
                     if wh != 0.0:
                         M11, M22, M12 = _mooney(F11, F12, F21, F22, c10, c01)
                         S11, S22, S12 = S11 + wh * M11, S22 + wh * M22, S12 + wh * M12
-                    P11 = F11 * S11 + F12 * S12  # F S, scattered as -(F S) g_k
+                    # F S, scattered as -(F S) g_k, written out for each k (as F above): the sample loop must
+                    # be the innermost loop, straight-line code over scalars, for LLVM to vectorize it
+                    P11 = F11 * S11 + F12 * S12
                     P12 = F11 * S12 + F12 * S22
                     P21 = F21 * S11 + F22 * S12
                     P22 = F21 * S12 + F22 * S22

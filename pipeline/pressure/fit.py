@@ -196,7 +196,7 @@ def quasi_static_fit(
             raise ConvergenceError(f"quasi-static pressure fit of keyframe {k} (t = {times_s[k]:.4g} s): {exc}") from None
         p = _snap_to_bounds(sol.x, lo, hi, scale, lambda pp: float(np.sum(fun(pp) ** 2)))
         q = equilibrium(p)
-        rms, worst = obs.misfit(q) if hasattr(obs, "misfit") else node_misfit(mesh, q, target, support_dofs)
+        rms, worst = node_misfit(mesh, q, target, support_dofs) if observations is None else obs.misfit(q)
         reachable = rms <= tol
         note = ""
         if not reachable:
@@ -355,7 +355,7 @@ def dynamic_fit(
     w_hi = np.clip(key_times_s / dt - k_lo, 0.0, 1.0)
     targets = np.asarray(targets, float)
     p_scale = max(float(np.max(np.abs([f.pressures_pa for f in static]))), 1e3)
-    second = np.diff(np.eye(n_b), 2, axis=0)  # (n_b - 2, n_b) second differences of the coefficients
+    second = penalty_rows(knots)  # (n_b - 2, n_b) second differences of the coefficients (the start's prior)
     smooth_rows = math.sqrt(smoothness) * mesh.length_m / p_scale * penalty_rows(knots, penalty)
 
     def coefficients(theta):
@@ -419,12 +419,13 @@ def dynamic_fit(
         raise ConvergenceError(f"dynamic pressure fit: a trial schedule could not be simulated ({exc})") from None
     sim = simulate(sol.x, False)
     covariance = _schedule_covariance(sol.jac, sol.fun, [o.n_rows for o in obs[1:]],
-                                      along_body=all(getattr(o, "rows_along_body", False) for o in obs[1:]))
+                                      along_body=all(o.rows_along_body for o in obs[1:]))
     return ScheduleFit(knots, coefficients(sol.x), at_keyframes(sim.q), sim, int(sol.nfev), float(sol.cost),
                        str(sol.message), covariance)
 
 
-def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int], along_body: bool = False) -> NDArray | None:
+def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int], along_body: bool = False,
+                         leverage_adjusted: bool = True) -> NDArray | None:
     """Covariance of the schedule's coefficients: the classical s^2 (J^T J)^-1 plus the cluster-robust
     (sandwich) estimate with one cluster per keyframe, A^-1 (sum_k J_k^T r_k r_k^T J_k) A^-1 n_k / (n_k - 1),
     A = J^T J (J includes the curvature penalty rows, which act as the prior and are not a cluster).
@@ -469,7 +470,7 @@ def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int], a
     meat = np.zeros((J.shape[1], J.shape[1]))
     for rows in slices:
         r_k = r[rows]
-        if along_body and CLUSTER_LEVERAGE:
+        if along_body and leverage_adjusted:
             # the photo's residual before its own pull on the fit (jackknife-like CR3 adjustment):
             # (I - H_kk)^-1 r_k, H_kk = J_k A^-1 J_k^T, its eigenvalues kept below 1 - LEVERAGE_FLOOR
             Jk = J[rows]
@@ -485,7 +486,6 @@ def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int], a
 #: fit_to: points: the per-photo sandwich uses each photo's leverage-adjusted residual (CR3), the
 #: leverage capped at 1 - LEVERAGE_FLOOR (a photo that alone fixes a coefficient would otherwise make it
 #: infinite).
-CLUSTER_LEVERAGE = True
 LEVERAGE_FLOOR = 0.05
 
 

@@ -19,6 +19,7 @@ Each observation of one keyframe gives residual(q) (n_r,) in m and its exact jac
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,6 +38,8 @@ class NodeTarget:
 
     W: NDArray
     target: NDArray
+    #: rows in order along the body (only PointTarget's are: fit._schedule_covariance)
+    rows_along_body: ClassVar[bool] = False
 
     @property
     def n_rows(self) -> int:
@@ -86,9 +89,12 @@ class PointTarget:
     weights: NDArray
     tip_m: NDArray
     row_weight: NDArray = field(init=False, repr=False)
+    #: the last q and its geometry: the fits ask for the residual and the Jacobian at the same q (the
+    #: foot points, 4 shape-function passes each, are most of a residual's cost)
+    _cache: list = field(default_factory=lambda: [None, None], init=False, repr=False, compare=False)
     #: the rows are the points in order along the body (their labels x1 ascending), for the covariance's
     #: correlation along the body (fit._schedule_covariance)
-    rows_along_body: bool = field(default=True, init=False, repr=False)
+    rows_along_body: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         w = np.asarray(self.weights, float)
@@ -99,10 +105,15 @@ class PointTarget:
         return len(self.x2_m) + 2
 
     def _geometry(self, q: NDArray):
+        q = np.asarray(q, float)
+        last, geometry = self._cache
+        if last is not None and np.array_equal(last, q):
+            return geometry
         x1 = foot_points(self.mesh, q, self.points_m, self.x1_m, self.x2_m)
         r, r_x, s, element = field_and_derivatives(self.mesh, q, x1, self.x2_m)
         t = r_x / np.linalg.norm(r_x, axis=1, keepdims=True)
         n = np.stack([-t[:, 1], t[:, 0]], 1)
+        self._cache[:] = [q.copy(), (r, n, s, element)]
         return r, n, s, element
 
     def residual(self, q: NDArray) -> NDArray:

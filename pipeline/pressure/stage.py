@@ -178,15 +178,15 @@ def _fit(model: BeamModel, support: NDArray, actuation: ActuationForces, layout:
     start = static[0].q
     report = [f.summary() for f in static]
     if bool(_field(opts, "dynamic", True)) and len(keyframes.times_s) >= 2:
+        penalty, smoothness = _penalty(opts, fit_to), _smoothness(opts, fit_to)
         sched = dynamic_fit(model, support, layout, keyframes.times_s, keyframes.q, W, static, step_s, min_pa, max_pa,
-                            int(_field(opts, "knots_per_interval", 3)), _smoothness(opts, fit_to),
-                            int(_field(opts, "max_iterations", 40)), rho_inf, damping, observations,
-                            _penalty(opts, fit_to))
+                            int(_field(opts, "knots_per_interval", 3)), smoothness,
+                            int(_field(opts, "max_iterations", 40)), rho_inf, damping, observations, penalty)
         p = sched.pressures(times)
         start = sched.simulation.q[0]
         info = {"dynamic": True, "evaluations": sched.iterations, "cost": sched.cost, "message": sched.message,
                 "fit_step_s": float(sched.simulation.t[1] - sched.simulation.t[0]), "knots_s": sched.knots.tolist(),
-                "fit_to": fit_to, "penalty": _penalty(opts, fit_to), "smoothness": _smoothness(opts, fit_to)}
+                "fit_to": fit_to, "penalty": penalty, "smoothness": smoothness}
         # the verdict of a keyframe is the schedule's: its simulation against the photo (the quasi-static
         # misfit of a photo taken in motion says nothing about the dynamic schedule)
         tol = REACHABLE_FRACTION_OF_L * mesh.length_m if _field(opts, "reachable_tolerance_m") is None \
