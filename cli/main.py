@@ -94,7 +94,8 @@ def _stop_on_signals() -> None:
     """Turn SIGINT, SIGTERM and SIGHUP into ``Interrupted`` in the main thread (between two Python steps:
     the compiled loops return at least every ~0.2 s of work), so that logs are closed and partial outputs
     filed away on the way out. Inside a callback from C (numba compiling a kernel) the exception would be
-    lost: it is raised RETRY_S later instead (SIGALRM). A second signal during the clean-up ends the
+    lost: it is raised RETRY_S later instead (SIGALRM), as it is when Python drops it (an exception in a
+    weakref callback or a __del__ goes to sys.unraisablehook). A second signal during the clean-up ends the
     process at once."""
     from msc.pipeline.errors import Interrupted
 
@@ -123,6 +124,18 @@ def _stop_on_signals() -> None:
                 pass
     if hasattr(signal, "SIGALRM") and hasattr(signal, "setitimer"):
         signal.signal(signal.SIGALRM, retry)
+        python_hook = sys.unraisablehook
+
+        def unraisable(info) -> None:
+            # raised where Python drops exceptions (a weakref callback, such as the one of importlib's
+            # module locks, a __del__): printed as "Exception ignored" and the command ran on to exit 0
+            if isinstance(info.exc_value, Interrupted) and STOPPED["raised"]:
+                STOPPED["raised"] = False
+                signal.setitimer(signal.ITIMER_REAL, RETRY_S)
+                return
+            python_hook(info)
+
+        sys.unraisablehook = unraisable
 
 
 def run() -> None:

@@ -3,6 +3,7 @@ over the target (os.replace), so a reader or a killed run never sees a half-writ
 
 from __future__ import annotations
 
+import glob
 import json
 import os
 import shutil
@@ -37,6 +38,14 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def remove_temporaries(path: str | Path) -> None:
+    """Remove what ``atomic_path(path)`` leaves when its writer is killed (SIGKILL: no ``except`` runs):
+    the temporary files beside ``path``. For the process that killed the writer."""
+    path = Path(path)
+    for tmp in path.parent.glob(glob.escape(f".{path.name}.") + "*"):
+        tmp.unlink(missing_ok=True)
 
 
 def write_with(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:

@@ -25,6 +25,8 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from .atomic import remove_temporaries
+
 #: Seconds that closing waits for the process to exit once its work is done, before it is killed.
 EXIT_WAIT_S = 2.0
 
@@ -34,6 +36,7 @@ class FigureProcess:
 
     def __init__(self) -> None:
         self._pending: list[tuple[Path, str, Any]] = []
+        self._submitted: list[Path] = []  # every figure sent, for the temporary files of a killed child
         self._proc: subprocess.Popen | None = None
         try:
             self._proc = subprocess.Popen(
@@ -47,6 +50,7 @@ class FigureProcess:
         """Send one figure (a ``figures.Deferred``) to be written at ``path`` in format ``fmt``."""
         job = (Path(path).absolute(), fmt, recipe)
         self._pending.append(job)
+        self._submitted.append(job[0])
         if self._proc is None:
             return
         try:
@@ -92,6 +96,7 @@ class FigureProcess:
         proc, self._proc = self._proc, None
         if proc is not None:
             _end(proc, wait_s=0.0)
+            self._remove_temporaries()
 
     def close(self) -> None:
         """Let the child finish (its work is done after wait()) and reap it."""
@@ -101,10 +106,20 @@ class FigureProcess:
 
     def kill(self) -> None:
         """End the child at once, whatever it is doing (a failed or stopped run)."""
-        self._pending = []
         proc, self._proc = self._proc, None
         if proc is not None:
             _end(proc, wait_s=0.0)
+            self._remove_temporaries()
+        self._pending = []
+
+    def _remove_temporaries(self) -> None:
+        """A child killed while it drew leaves its temporary file beside the figure (SIGKILL runs no
+        cleanup): removed here, so that a stopped run's folder holds only whole files."""
+        for path in self._submitted:
+            try:
+                remove_temporaries(path)
+            except OSError:
+                pass
 
     def __enter__(self) -> "FigureProcess":
         return self

@@ -68,3 +68,38 @@ def test_a_failed_block_ends_the_figure_process():
             child = process._proc
             raise RuntimeError("the run failed")
     assert child.poll() is not None
+
+
+def _kill_while_drawing(folder):
+    """Send many figures, wait until the child has a temporary file open (it is drawing), then kill it
+    as a stopped run does. Returns the names in the folder and whether a temporary file was seen."""
+    import time
+
+    with FigureProcess() as process:
+        with fg.background(process):
+            for _ in range(10):
+                _draw(folder)
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and not any(p.name.startswith(".") for p in folder.iterdir()):
+            time.sleep(0.001)
+        seen = any(p.name.startswith(".") for p in folder.iterdir())
+        process.kill()
+    return sorted(p.name for p in folder.iterdir()), seen
+
+
+def test_a_child_killed_while_drawing_leaves_no_temporary_file(tmp_path):
+    # SIGKILL runs no cleanup in the child: its temporary file (.series.png.<random>.png) stayed in the
+    # folder, which a stopped run then filed away as failed-<time>/ with a half-written file in it
+    names, seen = _kill_while_drawing(tmp_path)
+    assert seen, "the child never had a temporary file open: the test did not reach its case"
+    assert not [n for n in names if n.startswith(".")], names
+    assert set(names) <= {"series.png", "tracking.png"}
+
+
+def test_remove_temporaries_removes_only_the_temporaries_of_that_path(tmp_path):
+    from msc.pipeline.atomic import remove_temporaries
+
+    for name in ("a[1].png", ".a[1].png.k2j4.png", ".a[1].png.x.tmp", ".b.png.q.png", ".a[1].pngx.z"):
+        (tmp_path / name).write_bytes(b"")
+    remove_temporaries(tmp_path / "a[1].png")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".a[1].pngx.z", ".b.png.q.png", "a[1].png"]

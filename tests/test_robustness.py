@@ -397,3 +397,35 @@ def test_a_signal_inside_a_callback_from_c_is_not_lost():
     """)
     p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env=workspace.ENV)
     assert p.stdout.strip() == "interrupted 130" and "Traceback" not in p.stderr, p.stdout + p.stderr
+
+
+def test_a_signal_inside_a_weakref_callback_is_not_lost():
+    """A signal while a weakref callback runs (importlib's module locks have one: a SIGTERM during an
+    import landed there): Python drops an exception raised in it ("Exception ignored"), and the command
+    ran on to exit 0. The Interrupted is raised again once out of it, and no traceback is printed."""
+    script = textwrap.dedent("""
+        import os, signal, sys, time, weakref
+        sys.argv = ["msc"]
+        import msc.cli.main
+        msc.cli.main._stop_on_signals()
+        from msc.pipeline.errors import Interrupted
+
+        class Thing:
+            pass
+
+        def callback(ref):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)
+
+        thing = Thing()
+        ref = weakref.ref(thing, callback)
+        try:
+            del thing
+            time.sleep(2)
+            print("lost")
+        except Interrupted as exc:
+            print("interrupted", exc.exit_code)
+    """)
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env=workspace.ENV)
+    assert p.stdout.strip() == "interrupted 143" and "Traceback" not in p.stderr and "ignored" not in p.stderr, \
+        p.stdout + p.stderr
