@@ -26,7 +26,7 @@ def _open_recorder(no_log: bool, out_dir: Path, plan_path: Path, info: dict):
         return NullRecorder()
     from msc.pipeline.record_files import open_recorders
 
-    return open_recorders(out_dir, plan_path, info=info)
+    return open_recorders(out_dir, plan_path, info=info, in_child=True)  # the logs encoded on the other core
 
 
 def _figure_process(fmt: str):

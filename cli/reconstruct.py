@@ -159,7 +159,7 @@ def reconstruct_command(
             _run(input_path, staged_out, elements, length, height, width, method, scale, marker_size, fixed_end,
                  markers, photo, is_video, None, display, shown=out)
         else:
-            with open_recorders(staged.path, inputs=inputs, name=name, layout="reconstruct",
+            with open_recorders(staged.path, inputs=inputs, name=name, layout="reconstruct", in_child=True,
                                 relative_to=out.parent) as recorder:
                 _run(input_path, staged_out, elements, length, height, width, method, scale, marker_size,
                      fixed_end, markers, photo, is_video, recorder, display, shown=out)

@@ -17,18 +17,12 @@ process at once, before the caller files the run folder away, so that nothing wr
 from __future__ import annotations
 
 import os
-import pickle
-import signal
-import subprocess
 import sys
-import threading
 from pathlib import Path
 from typing import Any
 
 from .atomic import remove_temporaries
-
-#: Seconds that closing waits for the process to exit once its work is done, before it is killed.
-EXIT_WAIT_S = 2.0
+from .child import Child, ChildGone, Jobs, picklable_error
 
 
 class FigureProcess:
@@ -37,13 +31,10 @@ class FigureProcess:
     def __init__(self) -> None:
         self._pending: list[tuple[Path, str, Any]] = []
         self._submitted: list[Path] = []  # every figure sent, for the temporary files of a killed child
-        self._proc: subprocess.Popen | None = None
         try:
-            self._proc = subprocess.Popen(
-                [sys.executable, "-m", "msc.pipeline.figure_process"], stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE, close_fds=True)
-        except OSError:  # no process to be had: the figures are drawn here
-            self._proc = None
+            self._child: Child | None = Child("msc.pipeline.figure_process")
+        except ChildGone:  # no process to be had: the figures are drawn here
+            self._child = None
 
     # -- the parent's side ---------------------------------------------------------------------------
     def submit(self, path: Path, fmt: str, recipe) -> None:
@@ -51,12 +42,11 @@ class FigureProcess:
         job = (Path(path).absolute(), fmt, recipe)
         self._pending.append(job)
         self._submitted.append(job[0])
-        if self._proc is None:
+        if self._child is None:
             return
         try:
-            pickle.dump(job, self._proc.stdin, protocol=pickle.HIGHEST_PROTOCOL)
-            self._proc.stdin.flush()
-        except (OSError, ValueError):  # the process is gone: wait() draws the rest here
+            self._child.send(job)
+        except ChildGone:  # wait() draws the rest here
             self._lost()
 
     def wait(self) -> list[Path]:
@@ -83,32 +73,32 @@ class FigureProcess:
         return done
 
     def _reply(self):
-        if self._proc is None:
+        if self._child is None:
             return None
         try:
-            return pickle.load(self._proc.stdout)
-        except (EOFError, OSError, pickle.UnpicklingError):
+            return self._child.receive()
+        except ChildGone:
             self._lost()
             return None
 
     def _lost(self) -> None:
         """The child died: forget it (what it did not answer is drawn here)."""
-        proc, self._proc = self._proc, None
-        if proc is not None:
-            _end(proc, wait_s=0.0)
+        child, self._child = self._child, None
+        if child is not None:
+            child.end(wait_s=0.0)
             self._remove_temporaries()
 
     def close(self) -> None:
         """Let the child finish (its work is done after wait()) and reap it."""
-        proc, self._proc = self._proc, None
-        if proc is not None:
-            _end(proc, wait_s=EXIT_WAIT_S)
+        child, self._child = self._child, None
+        if child is not None:
+            child.end()
 
     def kill(self) -> None:
         """End the child at once, whatever it is doing (a failed or stopped run)."""
-        proc, self._proc = self._proc, None
-        if proc is not None:
-            _end(proc, wait_s=0.0)
+        child, self._child = self._child, None
+        if child is not None:
+            child.end(wait_s=0.0)
             self._remove_temporaries()
         self._pending = []
 
@@ -131,22 +121,6 @@ class FigureProcess:
             self.kill()
 
 
-def _end(proc: subprocess.Popen, wait_s: float) -> None:
-    for stream in (proc.stdin, proc.stdout):
-        try:
-            stream.close()
-        except OSError:
-            pass
-    if wait_s > 0:
-        try:
-            proc.wait(timeout=wait_s)
-            return
-        except subprocess.TimeoutExpired:
-            pass
-    proc.kill()
-    proc.wait()
-
-
 def _write(path: Path, fmt: str, recipe) -> None:
     from .figures import FigureWriter
 
@@ -156,38 +130,14 @@ def _write(path: Path, fmt: str, recipe) -> None:
 
 # -- the child's side -------------------------------------------------------------------------------
 def _serve() -> int:
-    """Read (path, format, recipe) jobs from stdin, write each figure, answer (True, path) or (False,
-    the exception) on the original stdout, in order; end at the end of stdin."""
-    for name in ("SIGINT", "SIGHUP"):  # the parent decides when this process ends (a Ctrl-C reaches both)
-        if hasattr(signal, name):
-            signal.signal(getattr(signal, name), signal.SIG_IGN)
-    jobs_in = sys.stdin.buffer
-    answers = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
-    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # whatever a library prints goes to stderr, not the pipe
-    jobs: list = []
-    ready = threading.Condition()
-
-    def read() -> None:  # at once, so that the parent's writes of large arrays never wait for a drawing
-        while True:
-            try:
-                job = pickle.load(jobs_in)
-            except (EOFError, OSError, pickle.UnpicklingError):
-                job = None
-            with ready:
-                jobs.append(job)
-                ready.notify()
-            if job is None:
-                return
-
-    threading.Thread(target=read, name="msc-figure-jobs", daemon=True).start()
+    """Write each (path, format, recipe) job's figure, answer (True, path) or (False, the exception), in
+    order; end at the end of stdin."""
+    jobs = Jobs()
     from . import figures
 
     figures.preload()
     while True:
-        with ready:
-            while not jobs:
-                ready.wait()
-            job = jobs.pop(0)
+        job = jobs.next()
         if job is None:  # every figure is written and answered: end without the interpreter's teardown
             os._exit(0)  # (of matplotlib and numba: 0.2-0.5 s that the parent would wait for)
         path, fmt, recipe = job
@@ -195,16 +145,8 @@ def _serve() -> int:
             _write(path, fmt, recipe)
             answer = (True, path)
         except Exception as exc:  # noqa: BLE001  (handed to the parent, which raises it)
-            try:
-                pickle.dumps(exc)
-                answer = (False, exc)
-            except Exception:  # noqa: BLE001
-                answer = (False, RuntimeError(f"drawing {path.name}: {type(exc).__name__}: {exc}"))
-        try:
-            pickle.dump(answer, answers, protocol=pickle.HIGHEST_PROTOCOL)
-            answers.flush()
-        except OSError:  # the parent is gone
-            os._exit(0)
+            answer = (False, picklable_error(exc, f"drawing {path.name}"))
+        jobs.answer(answer)
 
 
 if __name__ == "__main__":

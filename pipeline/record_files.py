@@ -72,6 +72,7 @@ def open_recorders(
     layout: str = "run",
     info: dict[str, dict[str, str]] | None = None,
     relative_to: Path | None = None,
+    in_child: bool = False,
 ) -> Iterator[Any]:
     """Yield one recorder that writes ``out_dir/<name>.rrd`` and ``out_dir/<name>.mcap`` (either can be off).
 
@@ -84,7 +85,9 @@ def open_recorders(
     including exceptions and KeyboardInterrupt (then an error closing them, e.g. a full disk, gives way
     to the exception that ended the run); a run stopped by a signal (Interrupted) keeps its MCAP and
     drops the .rrd it holds in memory (writing it could take seconds); with both off, yields
-    ``NULL_RECORDER``.
+    ``NULL_RECORDER``. ``in_child``: the backends run in a second process (``record_process``: the
+    same files, written on the other core; a backend's error is then raised by the closing, at the end
+    of the block), or here when no process can be started.
     """
     out_dir = Path(out_dir)
     if not (rrd or mcap):
@@ -93,6 +96,34 @@ def open_recorders(
     if info is None:  # hashes first: a missing input fails early
         info = provenance(plan_path, inputs, relative_to=out_dir if relative_to is None else relative_to)
     out_dir.mkdir(parents=True, exist_ok=True)
+    backends = {"out_dir": out_dir, "plan_path": plan_path, "rrd": rrd, "mcap": mcap, "name": name,
+                "layout": layout, "info": info}
+    recorder = None
+    if in_child:
+        from .child import ChildGone
+        from .record_process import ChildRecorder
+
+        try:
+            recorder = ChildRecorder(backends)
+        except ChildGone:  # no second process to be had: the logs are written here
+            recorder = None
+    if recorder is None:
+        recorder = open_backends(**backends)
+    try:
+        yield recorder
+    except BaseException as exc:
+        try:  # stopped by a signal: end within 2 s, so the in-memory .rrd is dropped and the MCAP kept
+            recorder.discard() if isinstance(exc, Interrupted) else recorder.close()
+        except Exception:  # noqa: BLE001  (a full disk: the failed run's logs are lost with it, and its own error is the one to report)
+            pass
+        raise
+    recorder.close()
+
+
+def open_backends(out_dir: Path, plan_path: Path | None, rrd: bool, mcap: bool, name: str, layout: str,
+                  info: dict[str, dict[str, str]]) -> FanoutRecorder:
+    """The backends of ``open_recorders`` behind one FanoutRecorder, with the plan attached and the
+    provenance records written; what opened is closed again when opening another fails."""
     fan = FanoutRecorder([])
     fan.provenance = info
     backends = fan.recorders  # filled in place, so a failure while opening still closes what opened
@@ -110,11 +141,10 @@ def open_recorders(
                                           layout=layout))
         for record, data in info.items():
             fan.metadata(record, data)
-        yield fan
-    except BaseException as exc:
-        try:  # stopped by a signal: end within 2 s, so the in-memory .rrd is dropped and the MCAP kept
-            fan.discard() if isinstance(exc, Interrupted) else fan.close()
-        except OSError:  # a full disk: the failed run's logs are lost with it, and its own error is the one to report
+    except BaseException:
+        try:
+            fan.close()
+        except OSError:
             pass
         raise
-    fan.close()
+    return fan

@@ -69,7 +69,9 @@ def test_version_flags(flag):
 
 def test_shell_completion_is_available():
     assert "--install-completion" in runner.invoke(app, ["--help"]).output
-    p = subprocess.run([MSC, "--show-completion", "bash"], capture_output=True, text=True, timeout=60, env=ENV)
+    # typer finds the shell from the parent processes (shellingham): run under bash, whatever runs pytest
+    p = subprocess.run(["bash", "-c", f"'{MSC}' --show-completion; exit $?"], capture_output=True, text=True, timeout=60,
+                       env=ENV)
     assert p.returncode == 0 and "complete" in p.stdout and "_msc_completion" in p.stdout
 
 

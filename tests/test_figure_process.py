@@ -55,8 +55,8 @@ def test_an_error_of_the_figure_process_is_raised_here(tmp_path):
 
 def test_figures_the_process_did_not_draw_are_drawn_here(tmp_path):
     with FigureProcess() as process, fg.background(process):
-        process._proc.kill()  # the process dies (or could not be started)
-        process._proc.wait()
+        process._child._proc.kill()  # the process dies (or could not be started)
+        process._child._proc.wait()
         paths = _draw(tmp_path, "svg")
         process.wait()
     assert all(p.is_file() and p.stat().st_size > 0 for p in paths)
@@ -65,7 +65,7 @@ def test_figures_the_process_did_not_draw_are_drawn_here(tmp_path):
 def test_a_failed_block_ends_the_figure_process():
     with pytest.raises(RuntimeError):
         with FigureProcess() as process:
-            child = process._proc
+            child = process._child._proc
             raise RuntimeError("the run failed")
     assert child.poll() is not None
 
