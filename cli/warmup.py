@@ -12,11 +12,13 @@ from .main import app
 
 @app.command("warmup")
 def warmup(quiet: Quiet = False, verbose: Verbose = False) -> None:
-    """Compile (or load from the cache) every compiled kernel msc control uses.
+    """Compile (or load from the cache) every compiled kernel msc control uses, and msc's bytecode.
 
     Run it once after installing: numba compiles each kernel on first use and keeps the result in
-    its cache, so a fresh install's first run would otherwise take 3-9 s longer. Safe to run again
-    (then it only loads the cache, about a second).
+    its cache, so a fresh install's first run would otherwise take 3-9 s longer. Where
+    PYTHONDONTWRITEBYTECODE is set, Python never writes msc's own bytecode, and every command
+    compiles msc's modules again (0.1 s each): warmup writes it once. Safe to run again (then it
+    only loads the cache, about a second).
 
     Example: msc warmup
     """

@@ -9,6 +9,11 @@ run="${1:-runs/demo}"
 if [ -n "${MSC:-}" ]; then msc="$MSC"                      # an explicit msc executable
 elif [ -x "$here/.venv/bin/msc" ]; then msc="$here/.venv/bin/msc"   # the README's install
 else msc="$(command -v msc)" || { echo "demo.sh: no msc command found; install msc (see README) or set MSC" >&2; exit 1; }; fi
+python="$(dirname "$msc")/python"; [ -x "$python" ] || python=python3
+# msc's bytecode, written once (0.1 s; then 0.03 s to see it is current): Python never writes it under
+# PYTHONDONTWRITEBYTECODE (set in many containers), and each of the demo's five processes compiled
+# msc's modules again (0.1 s each). msc warmup does the same with the compiled kernels.
+"$python" -m compileall -q "$here/pipeline" "$here/cli" >/dev/null 2>&1 || true
 photos="$here/sample_images/pneunet_ramp"   # rendered from a known pressure history (pressure_truth.json)
 
 mkdir -p "$run"
@@ -16,6 +21,5 @@ mkdir -p "$run"
 cp "$photos/plan.yaml" "$run/plan.yaml"
 "$msc" control "$run/plan.yaml" --out "$run" --figures png
 "$msc" export "$run" --rate 500 --units kPa          # what the rig plays: 500 Hz, kPa gauge
-python="$(dirname "$msc")/python"; [ -x "$python" ] || python=python3
 "$python" "$here/examples/check_truth.py" "$run" "$photos/pressure_truth.json"
 echo "pressure schedule: $run/pressure.csv (SI); for the rig: $run/pressure_500hz_kpa.csv (kPa gauge, 500 Hz); logs: $run/run.rrd, $run/run.mcap"

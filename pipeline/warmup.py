@@ -38,12 +38,29 @@ pressure:
 )
 
 
+def compile_bytecode() -> float:
+    """Write the bytecode of msc's own modules (``__pycache__``); returns the seconds it took. Python
+    reads a module's cached bytecode even under PYTHONDONTWRITEBYTECODE, which only stops it writing
+    one: set (as in many containers) on an editable install, every msc process compiled its modules
+    from source again, 0.1 s a process (the demo runs five)."""
+    import compileall
+    import importlib.util
+    from pathlib import Path
+
+    t0 = time.perf_counter()
+    for package in ("msc.pipeline", "msc.cli"):  # found, not imported: the pipeline never imports the CLI
+        spec = importlib.util.find_spec(package)
+        if spec is not None and spec.origin:
+            compileall.compile_dir(Path(spec.origin).parent, quiet=1, force=False)
+    return time.perf_counter() - t0
+
+
 def warm_up() -> list[tuple[str, float]]:
-    """Run the warm-up plans; returns (what, seconds) per plan."""
+    """Write msc's bytecode and run the warm-up plans; returns (what, seconds) per part."""
     from .plan import parse_plan
     from .run import run_plan
 
-    out = []
+    out = [("bytecode", compile_bytecode())]
     for k, text in enumerate(PLANS):
         t0 = time.perf_counter()
         with tempfile.TemporaryDirectory(prefix="msc-warmup-") as tmp:

@@ -325,3 +325,19 @@ def test_exit_4_internal_error_is_one_line(tmp_path):
     assert "internal error (KeyError: 'oops')" in p.stderr and "Traceback" not in p.stderr
     p = subprocess.run([sys.executable, "-c", script, "-v"], capture_output=True, text=True, timeout=120, env=ENV)
     assert p.returncode == 4 and "Traceback" in p.stderr
+
+
+def test_warmup_writes_the_bytecode_of_msc_under_pythondontwritebytecode(tmp_path):
+    """Python reads cached bytecode under PYTHONDONTWRITEBYTECODE but never writes it: on an editable
+    install every command compiled msc's modules again. compile_bytecode writes it, whatever the flag."""
+    import importlib.util
+
+    import msc.pipeline.record_process as module
+
+    cached = Path(importlib.util.cache_from_source(module.__file__))
+    cached.unlink(missing_ok=True)
+    script = "import sys; from msc.pipeline.warmup import compile_bytecode; compile_bytecode()"
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                       env={**ENV, "PYTHONDONTWRITEBYTECODE": "1"})
+    assert p.returncode == 0, p.stderr
+    assert cached.is_file() and cached.stat().st_mtime >= Path(module.__file__).stat().st_mtime
