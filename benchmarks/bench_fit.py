@@ -28,7 +28,7 @@ from msc.pipeline.integrate.static import stress_free_reference
 from msc.pipeline.plan import load_plan
 from msc.pipeline.pressure import build_layout
 from msc.pipeline.pressure.fit import dynamic_fit, quasi_static_fit, residual_map
-from msc.pipeline.pressure.stage import DEFAULT_SMOOTHNESS
+from msc.pipeline.pressure.stage import fit_prior
 from msc.pipeline.trajectory import support_dofs_of
 
 HERE = Path(__file__).resolve().parent.parent / "sample_images"
@@ -84,9 +84,10 @@ def main() -> None:
     fit = plan.pressure.fit
     step = 4e-3
     # exact node positions (no measured points): fit_to positions and its default penalty and strength
-    smoothness = fit.smoothness if fit.smoothness is not None else DEFAULT_SMOOTHNESS["differences"]["positions"]
+    penalty, smoothness = fit_prior(fit, "positions")
     seconds, sched = best(lambda: dynamic_fit(model, supports, layout, t, q, W, static, step, 0.0, 5e5,
-                                              fit.knots_per_interval, smoothness, fit.max_iterations),
+                                              fit.knots_per_interval, smoothness, fit.max_iterations,
+                                              penalty=penalty),
                           args.repeats)
     err = np.abs(sched.pressures(t)[:, 0] - p[:, 0]).max() / p.max()
     print(f"dynamic fit, 6 keyframes over {t[-1]:g} s, step {1e3 * step:g} ms: {seconds:.3f} s  "

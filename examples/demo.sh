@@ -10,10 +10,10 @@ if [ -n "${MSC:-}" ]; then msc="$MSC"                      # an explicit msc exe
 elif [ -x "$here/.venv/bin/msc" ]; then msc="$here/.venv/bin/msc"   # the README's install
 else msc="$(command -v msc)" || { echo "demo.sh: no msc command found; install msc (see README) or set MSC" >&2; exit 1; }; fi
 python="$(dirname "$msc")/python"; [ -x "$python" ] || python=python3
-# msc's bytecode, written once (0.1 s; then 0.03 s to see it is current): Python never writes it under
-# PYTHONDONTWRITEBYTECODE (set in many containers), and each of the demo's five processes compiled
-# msc's modules again (0.1 s each). msc warmup does the same with the compiled kernels.
-"$python" -m compileall -q "$here/pipeline" "$here/cli" >/dev/null 2>&1 || true
+# msc's bytecode, written once (0.1 s; then 0.05 s to see it is current), for the msc that runs: Python
+# never writes it under PYTHONDONTWRITEBYTECODE (set in many containers), and each of the demo's five
+# processes compiled msc's modules again (0.1 s each). msc warmup does this and compiles the kernels.
+"$python" -c "from msc.pipeline.warmup import compile_bytecode; compile_bytecode()" >/dev/null 2>&1 || true
 photos="$here/sample_images/pneunet_ramp"   # rendered from a known pressure history (pressure_truth.json)
 
 mkdir -p "$run"

@@ -129,7 +129,8 @@ class Keyframes:
     times_s: (n_k,) s from the start of the motion; q: (n_k, n_dof) nodal coordinates; frames: (n_k,)
     indices of the frames in the shapes file; time_source: how the times were chosen (for the summary);
     points: per keyframe the measured points (n_p, 5) [x1, x2, x, y, weight] of the shapes file
-    (shapes_io.read_frame_points), loaded only for pressure.fit.fit_to: points, else empty.
+    (shapes_io.read_frame_points), loaded when the pressure fit may compare the photos with them
+    (fit_to: points, or unset and every keyframe has points), else empty.
     """
 
     times_s: NDArray

@@ -121,6 +121,11 @@ class Jobs:
             if job is None:
                 return
 
+    def waiting(self) -> bool:
+        """Whether a job (or the end of stdin) is there to be taken without waiting."""
+        with self._ready:
+            return bool(self._queue)
+
     def next(self) -> Any:
         with self._ready:
             while not self._queue:

@@ -131,22 +131,44 @@ def _write(path: Path, fmt: str, recipe) -> None:
 # -- the child's side -------------------------------------------------------------------------------
 def _serve() -> int:
     """Write each (path, format, recipe) job's figure, answer (True, path) or (False, the exception), in
-    order; end at the end of stdin."""
+    order; end at the end of stdin. One FigureWriter per folder and format for the whole run, so that a
+    PNG is encoded on its thread while the next figure is drawn; a job is answered once its file is whole,
+    and the oldest one is waited for whenever no new job is there to draw."""
+    from collections import deque
+    from concurrent.futures import Future
+
     jobs = Jobs()
     from . import figures
 
     figures.preload()
+    writers: dict[tuple[Path, str], figures.FigureWriter] = {}
+    written: deque[tuple[Path, Future]] = deque()  # drawn, in order, not answered yet
+    def answer_oldest() -> None:
+        path, future = written.popleft()
+        try:
+            jobs.answer((True, future.result()))
+        except Exception as exc:  # noqa: BLE001  (handed to the parent, which raises it)
+            jobs.answer((False, picklable_error(exc, f"drawing {path.name}")))
+
     while True:
+        if written and (written[0][1].done() or not jobs.waiting()):
+            answer_oldest()
+            continue
         job = jobs.next()
-        if job is None:  # every figure is written and answered: end without the interpreter's teardown
-            os._exit(0)  # (of matplotlib and numba: 0.2-0.5 s that the parent would wait for)
+        if job is None:  # the end: answer what is left, then end without the interpreter's teardown
+            while written:
+                answer_oldest()
+            os._exit(0)  # (of matplotlib: 0.2-0.5 s that the parent would wait for)
         path, fmt, recipe = job
         try:
-            _write(path, fmt, recipe)
-            answer = (True, path)
-        except Exception as exc:  # noqa: BLE001  (handed to the parent, which raises it)
-            answer = (False, picklable_error(exc, f"drawing {path.name}"))
-        jobs.answer(answer)
+            writer = writers.get((path.parent, fmt))
+            if writer is None:
+                writer = writers[(path.parent, fmt)] = figures.FigureWriter(path.parent, fmt)
+            future = writer.save_future(recipe.build(), path.stem)
+        except Exception as exc:  # noqa: BLE001
+            future = Future()
+            future.set_exception(exc)
+        written.append((path, future))
 
 
 if __name__ == "__main__":

@@ -88,13 +88,12 @@ def background(process) -> Iterator[Any]:
 
 
 def preload() -> None:
-    """Import what drawing a figure needs (matplotlib's Figure and Agg canvas, PIL, the element's
-    outlines), ahead of the first figure: a figure process does this while the run computes."""
+    """Import what drawing a figure needs (matplotlib's Figure and Agg canvas, PIL), ahead of the first
+    figure: a figure process does this while the run computes. (The element's outlines need numpy
+    only, ``ancf.geometry``: the figure process never loads numba.)"""
     from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: F401
     from matplotlib.figure import Figure  # noqa: F401
     from PIL import Image  # noqa: F401
-
-    from .ancf import forces  # noqa: F401
 
 
 def _figure(width_in: float, height_in: float, rows: int = 1):
@@ -152,6 +151,17 @@ class FigureWriter:
         self._jobs.append(self._pool.submit(_write_png, path, rgba))
         return path
 
+    def save_future(self, fig, stem: str) -> Future:
+        """save(), and a Future of the path that is done when the file is whole (a PNG is encoded on
+        the writer's thread while the caller draws the next figure)."""
+        queued = len(self._jobs)
+        path = self.save(fig, stem)
+        if len(self._jobs) > queued:
+            return self._jobs[-1]
+        done: Future = Future()
+        done.set_result(path)
+        return done
+
     def close(self) -> None:
         if self._token is not None:
             _DEFERRING.reset(self._token)
@@ -174,12 +184,13 @@ class FigureWriter:
         self.close()
 
 
-def _write_png(path: Path, rgba: np.ndarray) -> None:
+def _write_png(path: Path, rgba: np.ndarray) -> Path:
     from PIL import Image  # a dependency of matplotlib
 
     with atomic_path(path, suffix=".png") as tmp:
         # zlib level 1: 2.6x faster than the default 6, files about 3x larger (100-200 kB)
         Image.fromarray(rgba, "RGBA").save(tmp, format="png", compress_level=1, dpi=(PNG_DPI, PNG_DPI))
+    return path
 
 
 def _log_limits(ax, values: np.ndarray) -> None:

@@ -234,7 +234,7 @@ class FanoutRecorder:
         first: BaseException | None = None
         for r in self.recorders:
             try:
-                getattr(r, how, r.close)()
+                getattr(r, how)()
             except BaseException as exc:  # noqa: BLE001  (end the others, then re-raise)
                 first = first or exc
         if first is not None:

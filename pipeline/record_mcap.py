@@ -376,7 +376,7 @@ class McapRecorder(_StageTimer):
         # _dumps({"time_s", "value" | "values", "sample", "count"}); the numbers of all samples are
         # formatted in one call of the JSON encoder (the per-message dumps took 0.1 s per 10 000 samples)
         ts, vs = _json_rows(t), _json_rows(v)
-        times_ns = np.where(np.isfinite(t), np.round(np.where(np.isfinite(t), t, 0.0) * 1e9), 0.0).clip(0.0)
+        times_ns = np.round(np.where(np.isfinite(t), t, 0.0) * 1e9).clip(0.0)  # NaN / inf at time 0
         head, tail = ('"value":', "") if v.ndim == 1 else ('"values":[', "]")
         for i, ns in enumerate(times_ns.astype(np.int64).tolist()):
             self._write(cid, ns, f'{{"time_s":{ts[i]},{head}{vs[i]}{tail},"sample":{i},"count":{n}}}'.encode())

@@ -210,10 +210,10 @@ def run_plan(plan: Plan, out_dir, recorder=NULL_RECORDER, progress: Progress | N
                 recorder.text("forward/check", forward_message, level="warning")
             else:
                 nodes = [f"node{n + 1}" for n in range(mesh.n_nodes)]
-                t_log, errors = at_output_samples(times, tracking.times_s,
-                                                  np.stack([tracking.position_error_m, tracking.gradient_error], axis=1))
-                recorder.series("forward/tracking_error_m", t_log, errors[:, 0], nodes)
-                recorder.series("forward/gradient_error", t_log, errors[:, 1], nodes)
+                recorder.series("forward/tracking_error_m",
+                                *at_output_samples(times, tracking.times_s, tracking.position_error_m), nodes)
+                recorder.series("forward/gradient_error",
+                                *at_output_samples(times, tracking.times_s, tracking.gradient_error), nodes)
 
     figure_files = None
     if figure_process is not None:  # the run's figures need only the motion: drawn beside the pressure stage

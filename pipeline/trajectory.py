@@ -369,9 +369,9 @@ def build_constraints(plan: Plan, mesh: Mesh, keyframes: NodalFrames | None = No
 
 def _keyframe_points(plan: Plan, idx: list[int]) -> tuple:
     """The measured points of the keyframes (shapes_io.read_frame_points) when the pressure fit may use
-    them (pressure.fit.fit_to: points, or unset: points when every keyframe carries them), else ();
+    them (pressure.method fit with fit_to: points, or unset: points when every keyframe carries them), else ();
     () too for a shapes file without them (with fit_to: points the pressure stage says so)."""
-    if plan.pressure is None or plan.pressure.fit.fit_to == "positions":
+    if plan.pressure_method != "fit" or plan.pressure.fit.fit_to == "positions":  # nothing would read them
         return ()
     from .shapes_io import InputFileError, read_frame_points
 

@@ -12,11 +12,11 @@ import pytest
 from typer.testing import CliRunner
 
 from msc.cli.main import app
-from msc.pipeline.ancf import position_at
-from msc.pipeline.integrate import solve_static
-from msc.pipeline.pressure.fit import quasi_static_fit, residual_map
+from msc.pipeline.ancf import Mesh, position_at
+from msc.pipeline.integrate import Loads, integrate, solve_static
+from msc.pipeline.pressure.fit import _basis, _knots, dynamic_fit, quasi_static_fit, residual_map
 from msc.pipeline.pressure.observe import PointTarget, foot_points
-from msc.pipeline.shapes_io import InputFileError, read_frame_points
+from msc.pipeline.shapes_io import InputFileError, read_frame_points, read_shapes
 
 from test_pressure_fit import L, setup
 
@@ -72,7 +72,8 @@ def test_pressures_of_exact_shapes_from_wrongly_labelled_points():
     for q in targets:
         X, x1, x2, w = measured_points(mesh, q, 200, slide_m=0.002)
         obs.append(PointTarget(mesh, X, x1, x2, w, q[-6:-4]))
-    fits = quasi_static_fit(model, fixed, layout, targets, np.arange(3.0), residual_map(mesh, fixed), 0.0, 5e5,
+    at_rest = np.repeat(mesh.reference[None], len(targets), axis=0)  # the nodes say nothing: the points must
+    fits = quasi_static_fit(model, fixed, layout, at_rest, np.arange(3.0), residual_map(mesh, fixed), 0.0, 5e5,
                             observations=obs)
     got = np.array([f.pressures_pa for f in fits])
     assert np.abs(got - truth).max() <= 1e-6 * np.abs(truth).max()
@@ -97,6 +98,17 @@ def test_reconstruct_writes_a_sample_of_the_measured_points(reconstructed):
     for table in points:
         assert 8 <= len(table) <= 24 * 8 and np.all(table[:, 4] > 0)
         assert np.all((table[:, 0] >= 0) & (table[:, 0] <= L)) and np.all(np.abs(table[:, 1]) <= height / 2 + 1e-9)
+    # the points are the frames' own (x, y in m, labelled where they are): on the reconstructed body of
+    # their frame to a fraction of a millimetre, and off the body of another frame
+    frames = read_shapes(reconstructed)
+    mesh = Mesh.straight(frames.q.shape[1] // 6 - 1, L, height, 0.02)
+    def misfit(k, q):
+        table = points[k]
+        return PointTarget(mesh, table[:, 2:4], table[:, 0], table[:, 1], table[:, 4], q[-6:-4]).misfit(q)
+    for k, q in enumerate(frames.q):
+        rms, worst = misfit(k, q)
+        assert rms < 2e-4 and worst < 1e-3, (k, rms, worst)
+    assert misfit(len(points) - 1, frames.q[0])[0] > 10 * misfit(len(points) - 1, frames.q[-1])[0]
 
 
 def test_bad_points_are_named(reconstructed, tmp_path):
@@ -179,3 +191,57 @@ def test_point_rows_correlated_along_the_body_widen_the_covariance():
         along = _schedule_covariance(J, r.ravel(), [n] * photos, along_body=True, leverage_adjusted=False)
         ratio = np.diag(adjusted) / np.diag(along)
         assert np.all(ratio >= 1.0), ratio
+
+
+def test_dynamic_fit_recovers_a_schedule_from_wrongly_labelled_points():
+    """The dynamic fit observing points (observations=PointTarget) instead of nodes: a pressure history on
+    the fit's own knots drives the model from rest; from points on the simulated keyframe shapes, labelled
+    along the body up to 2 mm wrong, and no smoothness penalty, the fit gives back the pressure at every
+    keyframe to 1e-5 of the peak."""
+    mesh, model, layout, fixed = setup()
+    key_t = np.array([0.0, 0.025, 0.05, 0.075, 0.1])
+    knots = _knots(key_t, 2)
+    coeff = 2.5e5 * np.sin(np.linspace(0, 0.9 * np.pi, len(knots) - 4)) ** 2  # p(0) = 0 at rest
+    dt = 5e-4  # the fit's own step: the same discretization
+    grid = np.arange(201) * dt
+    q_rest = solve_static(model, fixed).q
+    sim = integrate(model, q_rest, np.zeros(mesh.n_dof), 0.1, dt, fixed,
+                    loads=Loads(pressure_times_s=grid, pressures_pa=(_basis(knots, grid) @ coeff)[:, None],
+                                chamber_blocks=layout.element_blocks), output_times=key_t, tol=1e-12)
+    obs = []
+    for k, q in enumerate(sim.q):
+        X, x1, x2, w = measured_points(mesh, q, 150, seed=k, slide_m=0.002)
+        obs.append(PointTarget(mesh, X, x1, x2, w, q[-6:-4]))
+    W = residual_map(mesh, fixed)
+    at_rest = np.repeat(q_rest[None], len(key_t), axis=0)  # the nodes say nothing: the points must
+    static = quasi_static_fit(model, fixed, layout, at_rest, key_t, W, 0.0, 5e5, observations=obs)
+    sched = dynamic_fit(model, fixed, layout, key_t, at_rest, W, static, dt, 0.0, 5e5, knots_per_interval=2,
+                        smoothness=0.0, max_iterations=60, observations=obs)
+    truth = _basis(knots, key_t) @ coeff
+    np.testing.assert_allclose(sched.pressures(key_t)[:, 0], truth, rtol=0, atol=1e-5 * coeff.max())
+
+
+def test_leverage_adjustment_is_the_cr3_residual():
+    """With leverage_adjusted, each photo's sandwich term uses (I - H_kk)^-1 r_k, H_kk = J_k A^-1 J_k^T
+    (leverages below the cap here): the covariance differs from the unadjusted one by exactly the
+    sandwich of those residuals minus the sandwich of the plain ones, computed here directly."""
+    from msc.pipeline.pressure.fit import LEVERAGE_FLOOR, _schedule_covariance
+
+    rng = np.random.default_rng(11)
+    n, n_th, photos = 30, 3, 4
+    J = np.vstack([rng.normal(size=(n, n_th)) for _ in range(photos)] + [0.1 * rng.normal(size=(2, n_th))])
+    r = np.r_[rng.normal(size=n * photos), np.zeros(2)]
+    A_inv = np.linalg.inv(J.T @ J)
+    plain, adjusted = np.zeros((n_th, n_th)), np.zeros((n_th, n_th))
+    for k in range(photos):
+        Jk, rk = J[k * n:(k + 1) * n], r[k * n:(k + 1) * n]
+        H = Jk @ A_inv @ Jk.T
+        assert np.linalg.eigvalsh(H).max() < 1.0 - LEVERAGE_FLOOR  # no cap in play
+        g, g_adj = Jk.T @ rk, Jk.T @ np.linalg.solve(np.eye(n) - H, rk)
+        plain += np.outer(g, g)
+        adjusted += np.outer(g_adj, g_adj)
+    expected = A_inv @ (adjusted - plain) @ A_inv * photos / (photos - 1)
+    with_cr3 = _schedule_covariance(J, r, [n] * photos, along_body=True)
+    without = _schedule_covariance(J, r, [n] * photos, along_body=True, leverage_adjusted=False)
+    np.testing.assert_allclose(with_cr3 - without, expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
+    assert np.abs(expected).max() > 1e-3 * np.abs(without).max()  # the adjustment is not negligible here

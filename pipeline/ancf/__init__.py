@@ -17,9 +17,10 @@ import importlib
 _WHERE = {
     "kinetic_energy": "energy", "potential_energy": "energy",
     **{name: "forces" for name in (
-        "BeamModel", "body_outline", "build_model", "damping_forces", "damping_matrix", "damping_stiffness",
+        "BeamModel", "build_model", "damping_forces", "damping_matrix", "damping_stiffness",
         "dissipation_power", "distributed_load", "elastic_forces", "elastic_tangent", "point_force",
-        "position_at", "strain_energy")},
+        "strain_energy")},
+    **{name: "geometry" for name in ("body_outline", "element_vectors", "position_at")},
     "Material": "material",
     **{name: "mesh" for name in (
         "Mesh", "assemble_matrix", "assemble_vector", "clamped_dofs", "free_dofs", "node_dofs", "node_errors",

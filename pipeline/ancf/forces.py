@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import compiled
+from .geometry import element_vectors as _vectors
 from .material import Material
 from .mesh import Mesh, assemble_matrix, assemble_vector
 from .shapes import gauss_legendre, shape_functions, shape_gradients
@@ -140,11 +141,6 @@ def inertia_forces(model: BeamModel, qddot: NDArray) -> NDArray:
 
 
 # --- kinematics ---------------------------------------------------------------------------------
-def _vectors(mesh: Mesh, q: NDArray) -> NDArray:
-    """(..., n_dof) -> (..., n_el, 6, 2) element vector coordinates e_k."""
-    q = np.asarray(q)
-    return mesh.gather(q).reshape(q.shape[:-1] + (mesh.n_elements, 6, 2))
-
 
 def deformation_gradient(e_vec: NDArray, quad: Quadrature) -> NDArray:
     """F = sum_k e_k g_k^T at every quadrature point: (..., e, 6, 2) -> (..., e, q, 2, 2)."""
@@ -507,18 +503,3 @@ def distributed_load(mesh: Mesh, force_per_length, x2: float = 0.0, n_points: in
     return assemble_vector(mesh, Q_el)
 
 
-def position_at(mesh: Mesh, q: NDArray, x1: ArrayLike, x2: ArrayLike) -> NDArray:
-    """r = S(x) e at body points: q (..., n_dof), x1/x2 (n,) -> (..., n, 2)."""
-    element, local = mesh.locate(np.asarray(x1, dtype=float).ravel())
-    s = shape_functions(local, np.broadcast_to(np.asarray(x2, float).ravel(), local.shape), mesh.element_length_m)
-    e_vec = _vectors(mesh, q)[..., element, :, :]  # (..., n, 6, 2)
-    return np.einsum("nk,...nki->...ni", s, e_vec)
-
-
-def body_outline(mesh: Mesh, q: NDArray, n: int = 41) -> NDArray:
-    """Closed outline of the body at q: top edge, tip, bottom edge reversed, root; (2n + 1, 2) m."""
-    x1 = np.linspace(0.0, mesh.length_m, n)
-    h = 0.5 * mesh.height_m
-    top = position_at(mesh, q, x1, np.full(n, h))
-    bottom = position_at(mesh, q, x1, np.full(n, -h))
-    return np.concatenate([top, bottom[::-1], top[:1]])

@@ -23,7 +23,7 @@ from . import imaging
 from .geometry import arc_length, first_exit, resample, sample, unit
 from .options import CentrelineParams, ExtractionError, ProfileParams
 from .profiles import (edge_alignment, edges, fill_gaps, gap_floors, local_half_crossing, pleat_side, pleated_base,
-                       ray_exit, smooth_profile)
+                       ray_exit, running_median, smooth_profile)
 
 
 @dataclass(frozen=True)
@@ -188,8 +188,7 @@ def _on_own_run(d: NDArray, ok: NDArray, size: int, tolerance: NDArray) -> NDArr
     end before it is re-centred) exactly, and a step (a thinner cap) beyond a few samples."""
     if ok.sum() < 3:
         return np.ones(len(d), bool)
-    run = ndimage.median_filter(fill_gaps(np.where(ok, d, np.nan)), size=size, mode="nearest")
-    return np.abs(d - run) < tolerance
+    return np.abs(d - running_median(d, ok, size)) < tolerance
 
 
 def _extend_to_face(images: EdgeImages, q, span, reach, thickness, params: CentrelineParams, curvature=1.0,

@@ -132,6 +132,12 @@ def fill_gaps(x: NDArray) -> NDArray:
     return np.interp(np.arange(len(x)), np.flatnonzero(good), x[good])
 
 
+def running_median(x: NDArray, ok: NDArray, size: int) -> NDArray:
+    """The running median (n,) of x over `size` samples, taken over the `ok` samples (the others
+    filled in linearly from them)."""
+    return ndimage.median_filter(fill_gaps(np.where(ok, x, np.nan)), size=size, mode="nearest")
+
+
 def pleat_thickness(h: NDArray, window: int, params: ProfileParams = ProfileParams()) -> NDArray:
     """The body's thickness (n,) without its pleats, from cross-sections h (n,) that include them (NaN:
     not measured): the floors of the gaps, interpolated (see ``pleated_base``)."""
@@ -214,7 +220,7 @@ def smooth_profile(x: NDArray, window: int, margin: int, outlier: float) -> NDAr
     good = valid.copy()
     good[:margin] = False
     good[n - margin:] = False
-    local = ndimage.median_filter(fill_gaps(np.where(valid, x, np.nan)), size=window, mode="nearest")
+    local = running_median(x, valid, window)
     good &= np.abs(np.where(valid, x, 0.0) - local) < outlier * np.maximum(local, 1e-9)
     if good.sum() < 8:
         good = valid

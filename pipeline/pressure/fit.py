@@ -383,6 +383,7 @@ def dynamic_fit(
             rows[k_lo] * (1 - w_hi)[:, None, None] + rows[k_lo + 1] * w_hi[:, None, None]
 
     obs = [NodeTarget(W, t) for t in targets] if observations is None else list(observations)
+    J_smooth = np.kron(np.eye(n_ch), smooth_rows[:, 1:])  # d r_smooth / d theta: the same at every theta
 
     def fun(theta):
         sim = simulate(theta, False)
@@ -396,10 +397,6 @@ def dynamic_fit(
         q_key = at_keyframes(sim.q)
         S = at_keyframes(sim.sensitivity)  # (n_k, n_dof, n_th)
         J_fit = np.concatenate([obs[k].jacobian(q_key[k]) @ S[k] for k in range(1, len(obs))])
-        J_smooth = np.zeros((n_ch * smooth_rows.shape[0], theta.size))
-        for ch in range(n_ch):
-            J_smooth[ch * smooth_rows.shape[0]:(ch + 1) * smooth_rows.shape[0], ch * free_b:(ch + 1) * free_b] = \
-                smooth_rows[:, 1:]
         return np.r_[J_fit, J_smooth]
 
     # start: the spline through the quasi-static keyframe pressures (least squares with the curvature
@@ -468,13 +465,14 @@ def _schedule_covariance(J: NDArray, r: NDArray, rows_per_keyframe: list[int], a
     else:
         classical = sigma2 * A_inv
     meat = np.zeros((J.shape[1], J.shape[1]))
+    root_A_inv = _sqrtm_psd(A_inv) if along_body and leverage_adjusted else None
     for rows in slices:
         r_k = r[rows]
         if along_body and leverage_adjusted:
             # the photo's residual before its own pull on the fit (jackknife-like CR3 adjustment):
             # (I - H_kk)^-1 r_k, H_kk = J_k A^-1 J_k^T, its eigenvalues kept below 1 - LEVERAGE_FLOOR
             Jk = J[rows]
-            u, sv, _ = np.linalg.svd(Jk @ _sqrtm_psd(A_inv), full_matrices=False)  # H_kk = u diag(sv^2) u^T
+            u, sv, _ = np.linalg.svd(Jk @ root_A_inv, full_matrices=False)  # H_kk = u diag(sv^2) u^T
             h = np.minimum(sv ** 2, 1.0 - LEVERAGE_FLOOR)
             r_k = r_k + u @ ((h / (1.0 - h)) * (u.T @ r_k))
         g = J[rows].T @ r_k

@@ -27,9 +27,11 @@ from numpy.typing import NDArray
 from ..ancf import Mesh
 from ..ancf.shapes import shape_functions, shape_gradients
 
-#: Foot-point iterations (Gauss-Newton on x1, the curvature term left out: the rate is kappa * d,
-#: about 1e-3 for a 0.1 mm distance on a 70 mm radius, so three steps reach round-off).
+#: Foot-point iterations at most (Gauss-Newton on x1, the curvature term left out: the rate is kappa * d,
+#: about 1e-3 for a 0.1 mm distance on a 70 mm radius, so three steps from the labels reach round-off,
+#: one or two from the foot points of a nearby q); they stop once no point moves by FOOT_TOLERANCE * L.
 FOOT_ITERATIONS = 4
+FOOT_TOLERANCE = 1e-13
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,8 @@ def foot_points(mesh: Mesh, q: NDArray, X: NDArray, x1: NDArray, x2: NDArray) ->
         r, r_x, _, _ = field_and_derivatives(mesh, q, x1, x2)
         step = np.einsum("ni,ni->n", X - r, r_x) / np.maximum(np.einsum("ni,ni->n", r_x, r_x), 1e-30)
         x1 = np.clip(x1 + step, 0.0, mesh.length_m)
+        if not len(step) or np.abs(step).max() <= FOOT_TOLERANCE * mesh.length_m:
+            break
     return x1
 
 
@@ -77,9 +81,9 @@ class PointTarget:
 
     points_m (n, 2) observed positions; x1_m (n,) their labels (only a start for the foot points);
     x2_m (n,) their cross-section coordinates; weights (n,) the material area each stands for; tip_m
-    (2,) the photographed free end. Rows are scaled so that the points of a frame weigh as much as
-    the n_nodes node positions of fit_to: positions (sum of squared row weights = n_nodes), and the
-    tip as one node.
+    (2,) the photographed free end. The points are kept in the order of their labels (the rows run
+    along the body). Rows are scaled so that the points of a frame weigh as much as the n_nodes node
+    positions of fit_to: positions (sum of squared row weights = n_nodes), and the tip as one node.
     """
 
     mesh: Mesh
@@ -89,15 +93,20 @@ class PointTarget:
     weights: NDArray
     tip_m: NDArray
     row_weight: NDArray = field(init=False, repr=False)
-    #: the last q and its geometry: the fits ask for the residual and the Jacobian at the same q (the
-    #: foot points, 4 shape-function passes each, are most of a residual's cost)
-    _cache: list = field(default_factory=lambda: [None, None], init=False, repr=False, compare=False)
+    #: the last q, its geometry and its foot points: the quasi-static fit asks for the residual and the
+    #: Jacobian at the same q, and the dynamic fit at nearby ones (its sensitivity run's q differs from
+    #: the plain run's by ~1e-9 m), whose search starts from the last foot points (the foot points, up
+    #: to 4 shape-function passes, are most of a residual's cost)
+    _cache: list = field(default_factory=lambda: [None, None, None], init=False, repr=False, compare=False)
     #: the rows are the points in order along the body (their labels x1 ascending), for the covariance's
     #: correlation along the body (fit._schedule_covariance)
     rows_along_body: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
-        w = np.asarray(self.weights, float)
+        order = np.argsort(np.asarray(self.x1_m, float), kind="stable")  # along the body
+        for name in ("points_m", "x1_m", "x2_m", "weights"):
+            object.__setattr__(self, name, np.asarray(getattr(self, name), float)[order])
+        w = self.weights
         object.__setattr__(self, "row_weight", np.sqrt(w * (self.mesh.n_nodes / np.sum(w))))
 
     @property
@@ -106,14 +115,14 @@ class PointTarget:
 
     def _geometry(self, q: NDArray):
         q = np.asarray(q, float)
-        last, geometry = self._cache
+        last, geometry, last_feet = self._cache
         if last is not None and np.array_equal(last, q):
             return geometry
-        x1 = foot_points(self.mesh, q, self.points_m, self.x1_m, self.x2_m)
+        x1 = foot_points(self.mesh, q, self.points_m, self.x1_m if last_feet is None else last_feet, self.x2_m)
         r, r_x, s, element = field_and_derivatives(self.mesh, q, x1, self.x2_m)
         t = r_x / np.linalg.norm(r_x, axis=1, keepdims=True)
         n = np.stack([-t[:, 1], t[:, 0]], 1)
-        self._cache[:] = [q.copy(), (r, n, s, element)]
+        self._cache[:] = [q.copy(), (r, n, s, element), x1]
         return r, n, s, element
 
     def residual(self, q: NDArray) -> NDArray:

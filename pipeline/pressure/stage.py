@@ -178,7 +178,7 @@ def _fit(model: BeamModel, support: NDArray, actuation: ActuationForces, layout:
     start = static[0].q
     report = [f.summary() for f in static]
     if bool(_field(opts, "dynamic", True)) and len(keyframes.times_s) >= 2:
-        penalty, smoothness = _penalty(opts, fit_to), _smoothness(opts, fit_to)
+        penalty, smoothness = fit_prior(opts, fit_to)
         sched = dynamic_fit(model, support, layout, keyframes.times_s, keyframes.q, W, static, step_s, min_pa, max_pa,
                             int(_field(opts, "knots_per_interval", 3)), smoothness,
                             int(_field(opts, "max_iterations", 40)), rho_inf, damping, observations, penalty)
@@ -235,17 +235,15 @@ def resolve_fit_to(opts, keyframes: Keyframes) -> str:
     return "points" if len(keyframes.times_s) and len(keyframes.points) == len(keyframes.times_s) else "positions"
 
 
-def _penalty(opts, fit_to: str) -> str:
-    value = _field(opts, "penalty")
-    return DEFAULT_PENALTY[fit_to] if value is None else str(value)
-
-
-def _smoothness(opts, fit_to: str) -> float:
-    value = _field(opts, "smoothness")
-    if value is not None:
-        return float(value)
-    default = DEFAULT_SMOOTHNESS[_penalty(opts, fit_to)]
-    return default[fit_to] if isinstance(default, dict) else default
+def fit_prior(opts, fit_to: str) -> tuple[str, float]:
+    """(penalty, smoothness) of the dynamic fit: pressure.fit's, or the defaults for this fit_to."""
+    penalty = _field(opts, "penalty")
+    penalty = DEFAULT_PENALTY[fit_to] if penalty is None else str(penalty)
+    smoothness = _field(opts, "smoothness")
+    if smoothness is not None:
+        return penalty, float(smoothness)
+    default = DEFAULT_SMOOTHNESS[penalty]
+    return penalty, default[fit_to] if isinstance(default, dict) else default
 
 
 def point_targets(mesh, keyframes: Keyframes) -> list:
@@ -255,7 +253,7 @@ def point_targets(mesh, keyframes: Keyframes) -> list:
 
     out = []
     for pts, q in zip(keyframes.points, np.asarray(keyframes.q, float)):
-        pts = np.asarray(pts, float)[np.argsort(np.asarray(pts, float)[:, 0], kind="stable")]  # along the body
+        pts = np.asarray(pts, float)
         out.append(PointTarget(mesh, pts[:, 2:4], pts[:, 0], pts[:, 1], pts[:, 4], q[mesh.n_dof - 6:mesh.n_dof - 4]))
     return out
 
